@@ -470,3 +470,47 @@ def test_paper_scenario_with_cpa_twenty_seeds():
     _check_study(study)
     # And the CPA estimate is an order of magnitude better than the joint estimator's 7-15 %.
     assert study.relative_error[9].max(axis=1).mean() < 0.012
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), plane_z=st.floats(-0.2, 0.2))
+def test_noise_free_cpa_with_the_mounting_plane_observes_dd1(kuka, plan5, seed, plane_z):
+    """Mounting-plane shots set the origin's height: only the dtheta1 gauge is left."""
+    from robacc.base_reference import mounting_plane_points
+
+    rng = np.random.default_rng(seed)
+    delta = np.zeros((7, 4))
+    delta[:6, 0] = rng.normal(0.0, np.radians(0.5), 6)
+    delta[:, 1:3] = rng.normal(0.0, 0.5e-3, (7, 2))
+    delta[:6, 3] = rng.normal(0.0, np.radians(0.5), 6)
+    actual = apply_deviations(kuka, delta)
+    poses = plan_cpa(kuka, q_home=plan5.poses.q[0])
+    T_tb = transform(matrix_from_rotvec(rng.uniform(-3, 3, 3)), rng.uniform(-3, 3, 3))
+    j1, j2 = _split(poses)
+    X = _to_tracker(T_tb, tcp_position(actual, poses.q))
+    plane = _to_tracker(T_tb, mounting_plane_points(6, z=plane_z))
+    res = cpa_base_frame(
+        kuka,
+        p_j1_tracker=X[j1],
+        q_j1=poses.q[j1],
+        p_j2_tracker=X[j2],
+        q_j2=poses.q[j2],
+        plane_tracker=plane,
+        plane_z=plane_z,
+    )
+    np.testing.assert_allclose(
+        res.T_tracker_base, T_tb @ transform(rot_z(delta[0, 0]), [0.0, 0.0, 0.0]), atol=ATOL_M
+    )
+    assert res.d1 == pytest.approx(kuka.dh[0, 1] + delta[0, 1], abs=ATOL_M)
+    assert len(res.gauges) == 1 and "dtheta1" in res.gauges[0]
+
+
+def test_paper_scenario_with_cpa_and_the_mounting_plane():
+    """Measured (seeds 0-19, 12 plane points): worst seed mean 0.35 % / max 0.50 % (5 points),
+    0.21 % / 0.30 % (9 points), against 0.91 % / 1.21 % without the plane; origin 0.010 mm (the
+    paper noise's +9.5 um mean along the tracker's z, which a plane fit cannot tell from height)."""
+    study = cpa_paper_study(seeds=(0, 1, 2), base_plane=12)
+    for n in (5, 9):
+        rel = study.relative_error[n]
+        assert rel.mean(axis=1).max() < 0.5e-2 and rel.max() < 0.7e-2, (n, rel)
+        assert np.all(study.origin_error[n] < 0.02e-3), study.origin_error[n]

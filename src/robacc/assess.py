@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from robacc.datasets import Measurements, PoseSet
 from robacc.errors import DataFileError, EstimationError, RobaccError
@@ -32,6 +32,8 @@ def assess(
     method: str = "joint",
     n_iter: int = 1000,
     poses_source: str = "<poses>",
+    fiducials: Mapping[str, ArrayLike] | None = None,
+    plane_z: float = 0.0,
 ) -> dict[str, Any]:
     """Assess positioning accuracy; returns the ``report.json`` document (mm/deg in the keys).
 
@@ -46,7 +48,17 @@ def assess(
     method : {"joint", "registration", "paper"}
         ``joint``: simultaneous SE(3) base + joint offsets; ``registration``: the SE(3) base alone
         (nominal model); ``paper``: the paper's 2-stage iteration.
+    fiducials : mapping of str to array_like (3,), optional
+        Base coordinates [m] of fiducial points measured in ``meas``
+        (:func:`robacc.base_reference.read_fiducials`).
+    plane_z : float
+        Height [m] in the base frame of the mounting plane, whose shots are named ``BP_*``.
+
+    Shots of mounting-plane points and fiducials (:mod:`robacc.base_reference`) are taken out of
+    ``meas`` and, with the methods ``joint``, ``registration`` and ``full``, enter the estimation
+    as an independent base measurement.
     """
+    from robacc.base_reference import split_base_reference
     from robacc.io import link_measurements
     from robacc.iso9283 import characteristics_table
 
@@ -54,12 +66,33 @@ def assess(
         raise DataFileError(
             f"expected joint columns q1_deg..q{model.n_joints}_deg", path=poses_source
         )
+    reference, meas = split_base_reference(meas, fiducials=fiducials, plane_z=plane_z)
     link_measurements(poses, meas, poses_source=poses_source)
+    notes: list[str] = []
+    uses_reference = reference is not None and method in ("joint", "registration", "full")
+    plane_only = None if reference is None else reference.known[:, 2] & ~reference.known[:, 0]
+    if method == "cpa" and reference is not None:
+        assert plane_only is not None
+        uses_reference = bool(plane_only.any())
+        if reference.n_fiducials:
+            notes.append(
+                f"{reference.n_fiducials} fiducials measured but not used: CPA takes only "
+                "mounting-plane points (BP_*), for the origin's height"
+            )
+    if reference is not None and not uses_reference:
+        notes.append(
+            f"{reference.describe()} measured but not used: method {method!r} does not take a "
+            "base reference (joint, registration, full and, with mounting-plane points, cpa do)"
+        )
     cpa: dict[str, Any] | None = None
     if method == "cpa":
         from robacc.cpa import cpa_method
 
-        cpa = cpa_method(model, poses, meas)
+        plane = None
+        if uses_reference:
+            assert reference is not None and plane_only is not None
+            plane = reference.p_tracker[plane_only]
+        cpa = cpa_method(model, poses, meas, plane_tracker=plane, plane_z=plane_z)
     measured = set(meas.point) if cpa is None else set(cpa["points"])
     names = [p for p in poses.points if p in measured]
     missing = [p for p in poses.points if p not in set(meas.point)]
@@ -71,9 +104,10 @@ def assess(
     X_n = tcp_position(model, q)
     identified: dict[str, float] = {}
     ident: dict[str, Any] = {}
-    notes: list[str] = []
+    base_ref_doc: dict[str, Any] | None = None
     if missing:
         notes.append(f"poses without measurements (not assessed): {', '.join(missing)}")
+
     if method in ("joint", "registration", "full"):
         from robacc.identification import dh_parameter_names, estimate
 
@@ -86,8 +120,19 @@ def assess(
 
             report = identifiability_report(model, q=q, parameters=params)
             params = list(report.identifiable)
+            if uses_reference:
+                # the poses alone leave dd1/dtheta1 to the base; the reference may fix them, and
+                # the estimator's own gauge analysis (which sees the reference) decides
+                params = [n for n in dh_parameter_names(model) if n in {*params, "dd1", "dtheta1"}]
         try:
-            est = estimate(model, q=q, p_tracker=X_M, method=method, parameters=params)
+            est = estimate(
+                model,
+                q=q,
+                p_tracker=X_M,
+                method=method,
+                parameters=params,
+                base_reference=reference if uses_reference else None,
+            )
         except EstimationError as exc:
             raise EstimationError(f"{meas.source or '<measurements>'}: {exc}") from None
         T_base_tracker = est.T_base_tracker
@@ -104,17 +149,39 @@ def assess(
         ident = est.identifiability.to_dict()
         if report is not None:
             fixed_later: list[str] = list(est.identifiability.unidentifiable)
-            ident["unidentifiable"] = [*report.unidentifiable, *fixed_later]
-            ident["reasons"] = {**report.reasons, **est.identifiability.reasons}
+            fixed_before = [n for n in report.unidentifiable if n not in est.identifiability.names]
+            ident["unidentifiable"] = [*fixed_before, *fixed_later]
+            ident["reasons"] = {
+                **{n: report.reasons[n] for n in fixed_before if n in report.reasons},
+                **est.identifiability.reasons,
+            }
             ident["weakly_identifiable"] = [w.description for w in report.weak]
         rms = est.rms
-        resid_base = -est.residuals @ T_base_tracker[:3, :3].T  # model minus measured, base frame
+        resid_base = -est.residuals @ T_base_tracker[:3, :3].T  # measured minus model, base frame
         success, message = est.success, est.message
+        if uses_reference:
+            assert reference is not None and est.reference_residuals is not None
+            res3 = est.reference_residuals
+            base_ref_doc = {
+                "kind": reference.describe(),
+                "points": list(reference.points),
+                "plane_z_mm": float(plane_z * 1e3),
+                "residuals_mm": {
+                    n: [float(v) for v in r * 1e3]
+                    for n, r in zip(reference.points, res3, strict=True)
+                },
+                "rms_residual_mm": float(
+                    np.sqrt(np.sum(res3**2) / max(int(reference.known.sum()), 1)) * 1e3
+                ),
+            }
         registration_kind = {
             "joint": "rigid SE(3), estimated together with the joint offsets",
             "full": "rigid SE(3), estimated together with every identifiable DH deviation",
             "registration": "rigid SE(3) best fit of the model (no kinematic parameters)",
         }[method]
+        if uses_reference:
+            assert reference is not None
+            registration_kind += f", with {reference.describe()} as an independent base reference"
     elif method == "cpa":
         assert cpa is not None
         T_base_tracker = np.asarray(cpa["T_base_tracker"], dtype=float)
@@ -124,9 +191,13 @@ def assess(
             "a1_observed_mm": float(cpa["a1_mm"]),
             "alpha1_observed_deg": float(cpa["alpha1_deg"]),
         }
+        with_plane = cpa["d1_mm"] is not None
+        if with_plane:
+            identified["d1_observed_mm"] = float(cpa["d1_mm"])
+            identified["dd1_mm"] = float(cpa["d1_mm"] - model.dh[0, 1] * 1e3)
         ident = {
             "condition_number": None,
-            "unidentifiable": ["dd1", "dtheta1"],
+            "unidentifiable": ["dtheta1"] if with_plane else ["dd1", "dtheta1"],
             "reasons": {g.split(" ")[0]: g for g in cpa["gauges"]},
             "note": "the base frame comes from circle-point analysis of joints 1 and 2",
         }
@@ -136,8 +207,26 @@ def assess(
         message = f"CPA base frame from {n_cpa['J1']} + {n_cpa['J2']} single-joint poses"
         registration_kind = (
             "circle-point analysis of joints 1 and 2 (independent of the robot's kinematic errors "
-            "except dd1 along z0 and dtheta1)"
+            + (
+                "except dtheta1; origin height from the mounting plane)"
+                if with_plane
+                else "except dd1 along z0 and dtheta1)"
+            )
         )
+        if with_plane:
+            assert reference is not None and plane_only is not None
+            plane_names = [n for n, m in zip(reference.points, plane_only, strict=True) if m]
+            z = reference.p_tracker[plane_only] @ T_base_tracker[2, :3] + T_base_tracker[2, 3]
+            dz = plane_z - z
+            base_ref_doc = {
+                "kind": f"{len(plane_names)} mounting-plane points",
+                "points": plane_names,
+                "plane_z_mm": float(plane_z * 1e3),
+                "residuals_mm": {
+                    n: [0.0, 0.0, float(v * 1e3)] for n, v in zip(plane_names, dz, strict=True)
+                },
+                "rms_residual_mm": float(np.sqrt(np.mean(dz**2)) * 1e3),
+            }
     elif method == "paper":
         from robacc.twostage import two_stage
 
@@ -156,7 +245,7 @@ def assess(
             "note": "the paper's procedure does not analyse identifiability",
         }
         Xm = X_M @ T_base_tracker[:3, :3].T + T_base_tracker[:3, 3]
-        resid_base = tcp_position(model, q + res.offsets[-1]) - Xm
+        resid_base = Xm - tcp_position(model, q + res.offsets[-1])
         rms = float(np.sqrt(np.mean(np.sum(resid_base**2, axis=1))))
         success, message = (
             True,
@@ -215,6 +304,7 @@ def assess(
         },
         "identified": identified,
         "identifiability": ident,
+        "base_reference": base_ref_doc,
         "points": points,
         "notes": notes,
     }
@@ -314,6 +404,15 @@ def report_markdown(doc: dict[str, Any]) -> str:
             lines.append(f"- `{name}`: {ident['reasons'].get(name, '')}")
     if ident.get("condition_number") is not None:
         lines.append(f"\nCondition number (column-scaled): {ident['condition_number']:.3g}")
+    ref = doc.get("base_reference")
+    if ref:
+        lines += [
+            "",
+            "## Base reference",
+            "",
+            f"{ref['kind']} (mounting plane at z = {ref['plane_z_mm']:.3f} mm), RMS residual "
+            f"{ref['rms_residual_mm']:.4f} mm (known minus measured, base frame).",
+        ]
     lines += ["", "## Notes", ""] + [f"- {n}" for n in doc["notes"]]
     return "\n".join(lines) + "\n"
 
@@ -342,6 +441,11 @@ def run_assess(args: argparse.Namespace, say: Callable[[str], None]) -> int:
             raise RobaccError("expected --poses and --measurements (or --ipa DIR --series X)")
         poses = read_poses(Path(args.poses), n_joints=model.n_joints, limits=model.joint_limits)
         meas = read_measurements(Path(args.measurements))
+        fiducials = None
+        if getattr(args, "fiducials", None):
+            from robacc.base_reference import read_fiducials
+
+            fiducials = read_fiducials(Path(args.fiducials))
         check_output_dir(out)
         doc = assess(
             model,
@@ -350,6 +454,8 @@ def run_assess(args: argparse.Namespace, say: Callable[[str], None]) -> int:
             method=args.method,
             n_iter=args.iterations,
             poses_source=str(args.poses),
+            fiducials=fiducials,
+            plane_z=float(getattr(args, "plane_z_mm", 0.0)) * 1e-3,
         )
     write_text_atomic(out / "report.json", json.dumps(doc, indent=2) + "\n")
     md = report_markdown(doc)

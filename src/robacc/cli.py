@@ -147,6 +147,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     from robacc import simulation as sim
     from robacc.atomic import write_text_atomic
+    from robacc.datasets import Measurements
     from robacc.io import read_poses, write_measurements
     from robacc.kinematics import tcp_position
     from robacc.model import apply_deviations, load_deviations, load_model
@@ -175,16 +176,41 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         noise = sim.LaserTrackerNoise()
     else:
         noise = None
+    rng = np.random.default_rng(args.seed)
     meas, truth = sim.simulate_campaign(
         p_actual_base=p_actual,
         T_base_tracker=T,
         noise=noise,
         cycles=args.cycles,
-        rng=np.random.default_rng(args.seed),
+        rng=rng,
         point_names=poses.points,
     )
+    extra = ""
+    if args.base_plane < 0:
+        raise RobaccError(f"expected --base-plane N >= 0, got {args.base_plane}")
+    if args.base_plane:
+        from robacc.base_reference import mounting_plane_points, plane_point_names
+
+        # after the poses' draws, so that the poses' shots do not depend on --base-plane
+        plane, _ = sim.simulate_campaign(
+            p_actual_base=mounting_plane_points(args.base_plane),
+            T_base_tracker=T,
+            noise=noise,
+            cycles=args.cycles,
+            rng=rng,
+            point_names=plane_point_names(args.base_plane),
+        )
+        meas = Measurements(
+            point=meas.point + plane.point,
+            cycle=np.concatenate([meas.cycle, plane.cycle]),
+            p_tracker=np.vstack([meas.p_tracker, plane.p_tracker]),
+            source=meas.source,
+        )
+        extra = f", {args.base_plane} mounting-plane points"
     write_measurements(Path(args.output), meas)
-    _say(f"wrote {args.output} ({len(meas)} shots, {len(poses)} poses x {args.cycles} cycles)")
+    _say(
+        f"wrote {args.output} ({len(meas)} shots, {len(poses)} poses x {args.cycles} cycles{extra})"
+    )
     if args.truth:
         doc = sim.truth_to_dict(truth)
         doc["deviations"] = dev.name
@@ -288,6 +314,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="use the nearest rotation of the paper's (3.7) instead of the printed matrix",
     )
+    s.add_argument(
+        "--base-plane",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also measure N points BP_* on the mounting plane (z = 0), for assess",
+    )
     s.add_argument("--truth", help="also write the truth (actual positions, parameters) as JSON")
     s.add_argument("-o", "--output", required=True, help="Measurements CSV to write")
     s.set_defaults(func=cmd_simulate)
@@ -305,6 +338,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="joint (default), registration (base only; default for --ipa) or paper",
     )
     s.add_argument("--iterations", type=int, default=1000, help="for --method paper")
+    s.add_argument(
+        "--fiducials",
+        metavar="CSV",
+        help="base coordinates of fiducials measured in --measurements (point,x_mm,y_mm,z_mm)",
+    )
+    s.add_argument(
+        "--plane-z-mm",
+        type=float,
+        default=0.0,
+        help="height of the mounting plane (shots BP_*) in the base frame (default 0)",
+    )
     s.add_argument("--no-html", action="store_true", help="skip report.html (needs matplotlib)")
     s.add_argument("-o", "--output", required=True, metavar="DIR")
     s.set_defaults(func=cmd_assess)

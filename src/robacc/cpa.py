@@ -91,6 +91,8 @@ GAUGES = (
     "dd1 along z0 is not observable by CPA (the origin is placed at the nominal height)",
     "dtheta1 about z0 is not observable by CPA (x0 is defined by the commanded joint-1 zero)",
 )
+PLANE_GAUGES = (GAUGES[1],)
+"""What is left unobservable when mounting-plane points set the origin's height."""
 
 # Relative size of the second singular value below which points count as collinear.
 _COLLINEAR_RTOL = 1e-9
@@ -212,6 +214,9 @@ class CpaResult:
         RMS of all CPA residuals [m].
     gauges : tuple of str
         What CPA cannot observe and how the frame is fixed there.
+    d1 : float or None
+        Observed height of joint 2's common-normal foot above the origin [m] (``d1 + dd1``), when
+        mounting-plane points set the origin; None when it is placed at the nominal d1.
     """
 
     T_tracker_base: FloatArray
@@ -230,6 +235,7 @@ class CpaResult:
     residuals_j2: FloatArray
     rms: float
     gauges: tuple[str, ...] = GAUGES
+    d1: float | None = None
 
     @property
     def residuals(self) -> FloatArray:
@@ -717,6 +723,8 @@ def cpa_base_frame(
     p_j2_tracker: ArrayLike,
     q_j2: ArrayLike,
     fit: str = "angles",
+    plane_tracker: ArrayLike | None = None,
+    plane_z: float = 0.0,
 ) -> CpaResult:
     """The base frame in the instrument frame from the circles of joints 1 and 2 (see module doc).
 
@@ -738,6 +746,13 @@ def cpa_base_frame(
         uses the commanded angle differences; ``"circle"`` from the positions alone
         (:func:`fit_circle_3d`, oriented by :func:`axis_from_circle`). Both agree without noise;
         with noise on short arcs ``"angles"`` is several times more precise.
+    plane_tracker : array_like, shape (k, 3), optional
+        Cycle-averaged shots [m], instrument frame, of points on the mounting plane
+        (:mod:`robacc.base_reference`). The origin is then placed on the joint-1 axis so that
+        their mean base height is ``plane_z``, instead of at the nominal d1 below joint 2: dd1 is
+        observed (``CpaResult.d1``) rather than a gauge.
+    plane_z : float
+        Height of the mounting plane in the base frame [m].
 
     Returns
     -------
@@ -792,7 +807,18 @@ def cpa_base_frame(
     phi = theta_off1 + float(q2[0, 0])
     x0 = math.cos(phi) * x1 - math.sin(phi) * y1p
     y0 = np.cross(z0, x0)
-    origin = f0 - d1_nom * z0
+    d1_obs: float | None = None
+    gauges: tuple[str, ...] = GAUGES
+    if plane_tracker is None:
+        origin = f0 - d1_nom * z0
+    else:
+        plane = _points("plane_tracker", plane_tracker, min_n=1)
+        if not math.isfinite(plane_z):
+            raise EstimationError(f"Expected a finite plane_z, got {plane_z}")
+        # base z of a plane point is (p - origin) . z0; their mean is set to plane_z
+        d1_obs = plane_z - float(np.mean((plane - f0) @ z0))
+        origin = f0 - d1_obs * z0
+        gauges = PLANE_GAUGES
     T_tb = transform(np.column_stack([x0, y0, z0]), origin)
     a1_obs = float(normal_vec @ x1)
     alpha1_obs = math.atan2(float(np.cross(z0, ax2.direction) @ x1), float(z0 @ ax2.direction))
@@ -813,6 +839,8 @@ def cpa_base_frame(
         residuals_j1=res1,
         residuals_j2=res2,
         rms=float(np.sqrt(np.mean(res**2))),
+        gauges=gauges,
+        d1=d1_obs,
     )
 
 
@@ -868,7 +896,13 @@ def cpa_positioning_errors(
 
 
 def cpa_method(
-    model: RobotModel, poses: PoseSet, meas: Measurements, *, fit: str = "angles"
+    model: RobotModel,
+    poses: PoseSet,
+    meas: Measurements,
+    *,
+    fit: str = "angles",
+    plane_tracker: ArrayLike | None = None,
+    plane_z: float = 0.0,
 ) -> dict[str, Any]:
     """The ``assess --method cpa`` step: CPA base frame and the positioning errors of the other points.
 
@@ -886,11 +920,17 @@ def cpa_method(
         Shots in the instrument frame; every pose must have at least one.
     fit : {"angles", "circle"}
         Axis fit, see :func:`cpa_base_frame`.
+    plane_tracker : array_like, shape (k, 3), optional
+        Cycle-averaged mounting-plane shots [m], instrument frame; they set the origin's height
+        (see :func:`cpa_base_frame`).
+    plane_z : float
+        Height of the mounting plane in the base frame [m].
 
     Returns
     -------
     dict
-        ``T_base_tracker`` and ``T_tracker_base`` (4x4 ndarray [m]), ``positioning_error``
+        ``T_base_tracker`` and ``T_tracker_base`` (4x4 ndarray [m]), ``d1_mm`` (observed, or None),
+        ``positioning_error``
         (ndarray (n,) [m], non-CPA points in ``poses`` order), ``points`` (their names),
         ``rms_circle_mm``, ``rms_circle_j1_mm``, ``rms_circle_j2_mm``, ``a1_mm``, ``alpha1_deg``
         (observed), ``angle_rms_deg``, ``n_cpa`` ({"J1": n, "J2": m}), ``gauges`` and ``notes``
@@ -932,6 +972,8 @@ def cpa_method(
         p_j2_tracker=X[j2],
         q_j2=poses.q[j2],
         fit=fit,
+        plane_tracker=plane_tracker,
+        plane_z=plane_z,
     )
     sub = PoseSet(
         points=tuple(names[i] for i in others),
@@ -949,9 +991,15 @@ def cpa_method(
         f"observed a1 = {res.a1 * 1e3:.4f} mm, alpha1 = {math.degrees(res.alpha1):.5f} deg "
         f"(nominal {model.dh[0, 2] * 1e3:.4f} mm, {math.degrees(model.dh[0, 3]):.5f} deg)",
     ]
+    if res.d1 is not None:
+        notes.append(
+            f"origin height from {len(np.atleast_2d(np.asarray(plane_tracker)))} mounting-plane "
+            f"points: observed d1 = {res.d1 * 1e3:.4f} mm (nominal {model.dh[0, 1] * 1e3:.4f} mm)"
+        )
     return {
         "T_base_tracker": res.T_base_tracker,
         "T_tracker_base": res.T_tracker_base,
+        "d1_mm": None if res.d1 is None else res.d1 * 1e3,
         "positioning_error": err,
         "points": list(sub.points),
         "rms_circle_mm": res.rms * 1e3,
@@ -1020,6 +1068,7 @@ def cpa_paper_study(
     joint1_deg: Sequence[float] = DEFAULT_JOINT1_DEG,
     joint2_deg: Sequence[float] = DEFAULT_JOINT2_DEG,
     noise: Any = "paper",
+    base_plane: int = 0,
 ) -> CpaStudy:
     """The paper's scenario (KR 6, Tab 3.3 corrected, (3.7) as printed, noise (3.8)) with CPA.
 
@@ -1027,8 +1076,12 @@ def cpa_paper_study(
     (``cycles`` shots per point, the same draws as :func:`robacc.paper.run_paper_study`), then the
     CPA campaign of :func:`plan_cpa` (``cpa_cycles`` shots per angle). ``noise`` is a noise model
     of :mod:`robacc.simulation`, ``"paper"`` for :class:`~robacc.simulation.PaperNoise` or None
-    (then only the gauges remain: the floor of the method on this robot).
+    (then only the gauges remain: the floor of the method on this robot). With ``base_plane > 0``
+    that many mounting-plane points (:func:`robacc.base_reference.mounting_plane_points`,
+    ``cpa_cycles`` shots each, drawn after the CPA campaign) set the origin's height, and dd1 is
+    observed instead of left to the gauge.
     """
+    from robacc.base_reference import mounting_plane_points, plane_point_names
     from robacc.model import apply_deviations, load_deviations, load_model
     from robacc.planning import plan_iso_test
     from robacc.simulation import (
@@ -1082,7 +1135,19 @@ def cpa_paper_study(
                 cycle=np.concatenate([m_iso.cycle, m_cpa.cycle]),
                 p_tracker=np.vstack([m_iso.p_tracker, m_cpa.p_tracker]),
             )
-            out = cpa_method(model, poses, meas, fit=fit)
+            plane = None
+            if base_plane > 0:
+                names = plane_point_names(base_plane)
+                m_plane = simulate_measurements(
+                    p_actual_base=mounting_plane_points(base_plane),
+                    T_base_tracker=T_bt,
+                    noise=noise,
+                    cycles=cpa_cycles,
+                    rng=rng,
+                    point_names=names,
+                )
+                plane = m_plane.mean_positions(names)
+            out = cpa_method(model, poses, meas, fit=fit, plane_tracker=plane)
             rows.append(np.abs(out["positioning_error"] - e_act) / e_act)
             origins.append(float(np.linalg.norm(out["T_tracker_base"][:3, 3] - origin_true)))
         rel[n] = np.array(rows)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from robacc.base_reference import BaseReference
 from robacc.datasets import PoseSet
 from robacc.errors import EstimationError, ReachabilityError
 from robacc.frames import (
@@ -649,6 +650,7 @@ def full_method(
     q: ArrayLike,
     p_tracker: ArrayLike,
     parameters: Sequence[str] | None = None,
+    base_reference: BaseReference | None = None,
 ) -> Estimate:
     """Rigid base + every identifiable DH deviation, simultaneously (method ``full``).
 
@@ -667,6 +669,9 @@ def full_method(
         Cycle-averaged measured TCP positions [m], instrument frame.
     parameters : sequence of str, optional
         Candidate DH deviations; default all.
+    base_reference : BaseReference, optional
+        An independent base measurement (:mod:`robacc.base_reference`); mounting-plane points
+        make dd1 identifiable.
 
     Returns
     -------
@@ -674,7 +679,14 @@ def full_method(
         ``method="full"``.
     """
     names = dh_parameter_names(model) if parameters is None else list(parameters)
-    return estimate(model, q=q, p_tracker=p_tracker, parameters=names, method="full")
+    return estimate(
+        model,
+        q=q,
+        p_tracker=p_tracker,
+        parameters=names,
+        method="full",
+        base_reference=base_reference,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -721,13 +733,16 @@ class FullStudy:
     seed : int
     design : Design
     estimate : Estimate
-        The ``full`` fit on the designed poses.
+        The ``full`` fit on the designed poses (and the base reference, if any).
     iso : dict of int to IsoPrediction
         For the 5 and the 9 ISO points.
     gauge_floor : dict of int to ndarray
         ``|FK_exact(q) - FK_nominal(q)|`` [m] with ``FK_exact`` the ``full`` fit of the same poses
-        measured without noise: what a perfect calibration predicts. Its difference from
-        ``actual`` is the part no measurement can reveal (the gauge: δd1, δθ1 as base motions).
+        (and base reference) measured without noise: what a perfect calibration predicts. Its
+        difference from ``actual`` is the part no measurement can reveal (the gauge: δd1, δθ1 as
+        base motions; with mounting-plane points only δθ1).
+    base_reference : BaseReference or None
+        The simulated mounting-plane shots, when ``base_plane > 0``.
     """
 
     seed: int
@@ -735,6 +750,7 @@ class FullStudy:
     estimate: Estimate
     iso: dict[int, IsoPrediction]
     gauge_floor: dict[int, FloatArray]
+    base_reference: BaseReference | None = None
 
 
 def run_full_study(
@@ -747,13 +763,15 @@ def run_full_study(
     robot: str = "kuka-kr6-r900-sixx",
     deviations: str = "paper-tab-3-3-corrected",
     cycles: int = 30,
+    base_plane: int = 0,
+    plane_flatness: float = 0.0,
 ) -> FullStudy:
     """The ``full`` method on ``n_design`` designed poses in the paper's scenario.
 
     Scenario: the paper's robot and DH deviations (Tab 3.3 corrected), the printed instrument pose
     (3.7), :class:`robacc.simulation.PaperNoise`, ``cycles`` shots per pose. Random streams (from
-    ``numpy.random.SeedSequence(seed).spawn(4)``): candidates, design, the designed poses' noise,
-    the ISO poses' noise.
+    ``numpy.random.SeedSequence(seed).spawn(5)``): candidates, design, the designed poses' noise,
+    the ISO poses' noise, the mounting-plane shots.
 
     The ISO points' positioning errors are *predicted* as ``|FK_nominal(q_iso) -
     FK_calibrated(q_iso)|``: the calibrated model gives the attained positions of the ISO poses
@@ -761,10 +779,21 @@ def run_full_study(
     one orientation, is where the other methods lose accuracy). For comparison the ISO poses are
     also measured with the same instrument and expressed in the full fit's base.
 
-    Both are blind to the gauge: the fit cannot tell δθ1 and δd1 from a base motion and fixes them
-    at zero, so a true δd1 (0.04 mm in Tab 3.3) is missing from every prediction; see
-    ``FullStudy.gauge_floor``.
+    Without a base reference both are blind to the gauge: the fit cannot tell δθ1 and δd1 from a
+    base motion and fixes them at zero, so a true δd1 (0.04 mm in Tab 3.3) is missing from every
+    prediction (``FullStudy.gauge_floor``). With ``base_plane`` mounting-plane shots
+    (:func:`robacc.base_reference.mounting_plane_points`, ``cycles`` each, the same instrument)
+    δd1 is identified too.
+
+    Parameters
+    ----------
+    base_plane : int
+        Number of mounting-plane points measured (0: none).
+    plane_flatness : float
+        Standard deviation of the mounting surface's height at each point [m] (form error of the
+        plate, unknown to the estimator).
     """
+    from robacc.base_reference import BaseReference, mounting_plane_points, plane_point_names
     from robacc.model import apply_deviations, load_deviations, load_model
     from robacc.simulation import (
         PaperNoise,
@@ -778,7 +807,7 @@ def run_full_study(
     actual = apply_deviations(model, dev)
     T_bt = paper_instrument_pose(orthonormalize=False)
     noise = PaperNoise()
-    ss = np.random.SeedSequence(seed).spawn(4)
+    ss = np.random.SeedSequence(seed).spawn(5)
     rngs = [np.random.default_rng(s) for s in ss]
     cand = candidate_poses(
         model,
@@ -797,10 +826,46 @@ def run_full_study(
         rng=rngs[2],
         point_names=design.poses.points,
     )
-    est = full_method(model, q=q, p_tracker=meas.mean_positions(design.poses.points))
+    T_tb = tracker_from_base(T_bt)
+    ref: BaseReference | None = None
+    ref_exact: BaseReference | None = None
+    if base_plane > 0:
+        plane = mounting_plane_points(base_plane)
+        names = plane_point_names(base_plane)
+        surface = plane.copy()
+        surface[:, 2] += rngs[4].normal(0.0, plane_flatness, base_plane)
+        shots = simulate_measurements(
+            p_actual_base=surface,
+            T_base_tracker=T_bt,
+            noise=noise,
+            cycles=cycles,
+            rng=rngs[4],
+            point_names=names,
+        )
+        known = np.tile([False, False, True], (base_plane, 1))
+        ref = BaseReference(
+            points=names,
+            p_base=plane,
+            known=known,
+            p_tracker=shots.mean_positions(names),
+            weights=1.0,
+        )
+        ref_exact = BaseReference(
+            points=names,
+            p_base=plane,
+            known=known,
+            p_tracker=apply_transform(T_tb, plane),
+            weights=1.0,
+        )
+    est = full_method(
+        model, q=q, p_tracker=meas.mean_positions(design.poses.points), base_reference=ref
+    )
     calibrated = model.with_rows(model.rows + est.delta)
     exact = full_method(
-        model, q=q, p_tracker=apply_transform(tracker_from_base(T_bt), tcp_position(actual, q))
+        model,
+        q=q,
+        p_tracker=apply_transform(T_tb, tcp_position(actual, q)),
+        base_reference=ref_exact,
     )
     in_gauge = model.with_rows(model.rows + exact.delta)
     iso: dict[int, IsoPrediction] = {}
@@ -828,7 +893,9 @@ def run_full_study(
             measured=np.linalg.norm(p_meas_base - p_nom, axis=1),
         )
         floor[k] = np.linalg.norm(tcp_position(in_gauge, qi) - p_nom, axis=1)
-    return FullStudy(seed=seed, design=design, estimate=est, iso=iso, gauge_floor=floor)
+    return FullStudy(
+        seed=seed, design=design, estimate=est, iso=iso, gauge_floor=floor, base_reference=ref
+    )
 
 
 # ----------------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,6 +27,9 @@ from robacc.frames import invert_transform, skew
 from robacc.kinematics import chain_columns, fk
 from robacc.model import PARAM_KINDS, RobotModel
 from robacc.registration import fit_rigid_transform
+
+if TYPE_CHECKING:
+    from robacc.base_reference import BaseReference
 
 FloatArray = NDArray[np.float64]
 
@@ -217,12 +221,14 @@ class Estimate:
     rms : float
         RMS of the 3-D residual distances [m].
     residuals : ndarray, shape (n, 3)
-        Measured minus modelled positions in the tracker frame [m].
+        Modelled minus measured positions of the poses in the tracker frame [m].
     identifiability : Identifiability
     positioning_error : ndarray, shape (n,)
         ``|X_n - T_base_tracker X_M|`` [m]: commanded against measured-in-estimated-base.
     p_base : ndarray, shape (n, 3)
         Measured positions expressed in the estimated base frame [m].
+    reference_residuals : ndarray, shape (k, 3) or None
+        Known minus measured base-reference positions, base frame [m], 0 for unknown components.
     """
 
     method: str
@@ -238,6 +244,7 @@ class Estimate:
     identifiability: Identifiability
     positioning_error: FloatArray
     p_base: FloatArray
+    reference_residuals: FloatArray | None = None
 
     @property
     def offsets(self) -> FloatArray:
@@ -265,6 +272,7 @@ class _Problem:
         weights: FloatArray | None,
         extra_columns: FloatArray | None = None,
         extra_names: Sequence[str] = (),
+        reference: BaseReference | None = None,
     ) -> None:
         self.model = model
         self.q = q
@@ -279,6 +287,9 @@ class _Problem:
         self.names = self.base_names + self.dh_free + self.extra_names
         self.w = np.ones(len(q)) if weights is None else weights
         self._sw = np.sqrt(self.w)[:, None]
+        # points of known base coordinates, measured: they see only the base, so they fix what
+        # the poses leave to the gauge (dd1, dtheta1)
+        self.ref = reference
         self._last: tuple[tuple[bytes, bytes], FloatArray, FloatArray] | None = None
 
     # x = [base (6 twist or 12 affine), dh deltas, extra]
@@ -327,6 +338,8 @@ class _Problem:
             pred = p_base @ R.T + T[:3, 3]  # tracker frame
             r = ((pred - self.p) * sw).ravel()
             if not jac:
+                if self.ref is not None:
+                    r = np.concatenate([r, self.ref.residuals(R, T[:3, 3])])
                 return r, None
             J = np.empty((n, 3, len(self.names)))
             J[:, :, 0:3] = np.eye(3)
@@ -336,6 +349,13 @@ class _Problem:
                 J[:, :, 6 : 6 + nd] = np.tensordot(R, Jdh, axes=(1, 1)).transpose(2, 0, 1)
             if extra_cols is not None:
                 J[:, :, 6 + nd :] = np.einsum("ij,njk->nik", R, extra_cols)
+            if self.ref is not None:
+                r = np.concatenate([r, self.ref.residuals(R, T[:3, 3])])
+                Jr = np.zeros((len(r) - 3 * n, len(self.names)))
+                Jr[:, 0:6] = self.ref.jacobian(R, T[:3, 3])
+                J2 = np.concatenate([(J * sw[:, :, None]).reshape(-1, len(self.names)), Jr])
+                self._last = (key, r.copy(), J2.copy())
+                return r, J2
         else:
             # residual in the base frame: FK - (A p + t), like the paper's (2.5)
             mapped = self.p @ T[:3, :3].T + T[:3, 3]
@@ -472,6 +492,7 @@ def estimate(
     method: str = "joint",
     extra_columns: ArrayLike | None = None,
     extra_names: Sequence[str] = (),
+    base_reference: BaseReference | None = None,
 ) -> Estimate:
     """Simultaneous least squares over the base registration and DH parameter deviations.
 
@@ -494,6 +515,12 @@ def estimate(
     weights : array_like, shape (n,), optional
     extra_columns : array_like, shape (n, 3, k), optional
         Additional linear position terms in the base frame (e.g. joint compliance), with names.
+    base_reference : BaseReference, optional
+        An independent base measurement (:mod:`robacc.base_reference`): mounting-plane points
+        and/or fiducials, measured by the same instrument. Their residuals join the poses' and
+        involve only the base, so the base is no longer set by the robot's own, erroneous,
+        kinematics alone: dd1 (plane points) and dtheta1 (fiducials) are no longer gauges.
+        Rigid base only.
 
     Returns
     -------
@@ -521,7 +548,11 @@ def estimate(
         raise EstimationError(f"Expected at least 3 poses for a registration, got {len(q)}")
     w = None if weights is None else np.asarray(weights, dtype=float)
     extra = None if extra_columns is None else np.asarray(extra_columns, dtype=float)
-    problem = _Problem(model, q, p, dh_free, base, w, extra, extra_names)
+    if base_reference is not None and base != "rigid":
+        raise EstimationError(
+            "Expected a rigid base with a base reference, got the affine alignment"
+        )
+    problem = _Problem(model, q, p, dh_free, base, w, extra, extra_names, base_reference)
 
     T_nominal = fk(model, q)  # one chain pass: nominal positions and the orientation test
     X_n = T_nominal[:, :3, 3].copy()
@@ -625,7 +656,7 @@ def estimate(
         success = False
         message = "estimate became non-finite"
         x = x0
-    resid = r.reshape(-1, 3) / np.sqrt(problem.w)[:, None]
+    resid = r[: 3 * len(q)].reshape(-1, 3) / np.sqrt(problem.w)[:, None]
     if base == "affine":
         resid = -resid
     p_base = p @ T_base_tracker[:3, :3].T + T_base_tracker[:3, 3]
@@ -643,4 +674,7 @@ def estimate(
         identifiability=ident,
         positioning_error=np.linalg.norm(X_n - p_base, axis=1),
         p_base=p_base,
+        reference_residuals=(
+            None if base_reference is None else base_reference.residuals_3d(T_base_tracker)
+        ),
     )
