@@ -285,3 +285,36 @@ def test_cli_simulate_and_assess_with_the_mounting_plane(tmp_path):
     bad.write_text("point,x_mm,y_mm,z_mm\nN1,1,2,3\n")
     p = _run("assess", *common, "--fiducials", bad, "-o", tmp_path / "bad")
     assert p.returncode == 2 and "'N1' has no shot" in p.stderr, p.stderr
+
+
+def test_identifiability_report_with_a_base_reference(kuka, design20):
+    from robacc.identifiability import identifiability_report
+
+    q = design20.poses.q
+    plain = identifiability_report(kuka, q=q)
+    assert {"dd1", "dtheta1"} <= set(plain.unidentifiable)
+    plane = identifiability_report(kuka, q=q, base_reference=_plane_reference(np.eye(4), n=3))
+    assert "dd1" in plane.identifiable and "dtheta1" in plane.unidentifiable
+    F = np.array([[0.15, 0.0, 0.0], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.0]])
+    fid = BaseReference(points=("A", "B", "C"), p_base=F, known=np.ones((3, 3), bool), p_tracker=F)
+    both = identifiability_report(kuka, q=q, base_reference=fid)
+    assert {"dd1", "dtheta1"} <= set(both.identifiable)
+    # the other gauges are the robot's own and stay
+    assert set(both.unidentifiable) == set(plain.unidentifiable) - {"dd1", "dtheta1"}
+    with pytest.raises(EstimationError, match="rigid"):
+        identifiability_report(kuka, q=q, base="affine", base_reference=fid)
+
+
+def test_cli_identify_with_the_mounting_plane(tmp_path):
+    poses = tmp_path / "d.csv"
+    assert (
+        _run("plan", "--robot", "kuka-kr6-r900-sixx", "--design", 20, "-o", poses).returncode == 0
+    )
+    common = ("identify", "--robot", "kuka-kr6-r900-sixx", "--poses", poses)
+    plain = _run(*common, "-o", tmp_path / "a.json")
+    plane = _run(*common, "--base-plane", 4, "-o", tmp_path / "b.json")
+    assert plain.returncode == 0 and plane.returncode == 0, plane.stderr
+    assert "4 mounting-plane points" in plane.stdout
+    a = json.loads((tmp_path / "a.json").read_text())
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert "dd1" in a["unidentifiable"] and "dd1" not in b["unidentifiable"]

@@ -118,12 +118,10 @@ def assess(
             # in parameter terms; the estimator then works on the identifiable set only.
             from robacc.identifiability import identifiability_report
 
-            report = identifiability_report(model, q=q, parameters=params)
+            report = identifiability_report(
+                model, q=q, parameters=params, base_reference=reference if uses_reference else None
+            )
             params = list(report.identifiable)
-            if uses_reference:
-                # the poses alone leave dd1/dtheta1 to the base; the reference may fix them, and
-                # the estimator's own gauge analysis (which sees the reference) decides
-                params = [n for n in dh_parameter_names(model) if n in {*params, "dd1", "dtheta1"}]
         try:
             est = estimate(
                 model,

@@ -48,7 +48,8 @@ class BaseReference:
     ----------
     points : tuple of str, length k
     p_base : ndarray, shape (k, 3)
-        Known base-frame coordinates [m]; 0 where a component is unknown.
+        Known base-frame coordinates [m]; where a component is unknown, 0 or a nominal value
+        (used only as a lever arm by :func:`robacc.identifiability.identifiability_report`).
     known : ndarray of bool, shape (k, 3)
         Which components are known (a mounting-plane point knows only z).
     p_tracker : ndarray, shape (k, 3)

@@ -393,6 +393,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="also show the bias that these deviations (built-in name or file) cause in the "
         "estimates of the parameters that are fitted",
     )
+    s.add_argument(
+        "--base-plane",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also measure N points on the mounting plane (an independent base reference)",
+    )
+    s.add_argument(
+        "--fiducials", metavar="CSV", help="also measure these fiducials (point,x_mm,y_mm,z_mm)"
+    )
     s.add_argument("-o", "--output", help="write the report as JSON here")
     s.set_defaults(func=cmd_identify)
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -50,6 +50,9 @@ from robacc.identification import (
 )
 from robacc.kinematics import fk, jacobian_params
 from robacc.model import RobotModel
+
+if TYPE_CHECKING:
+    from robacc.base_reference import BaseReference
 
 FloatArray = NDArray[np.float64]
 
@@ -427,6 +430,7 @@ def identifiability_report(
     rows: ArrayLike | None = None,
     exact_tol: float = EXACT_TOL,
     weak_tol: float = WEAK_TOL,
+    base_reference: BaseReference | None = None,
 ) -> IdentifiabilityReport:
     """Which DH deviations a pose set determines together with the base registration, and why not.
 
@@ -449,6 +453,10 @@ def identifiability_report(
     weak_tol : float
         Relative singular value below which an identifiable combination is weak (default
         :data:`WEAK_TOL`).
+    base_reference : BaseReference, optional
+        Independent base measurements (:mod:`robacc.base_reference`; only their known base
+        coordinates and weights matter here): their rows see only the base, so mounting-plane
+        points make dd1 identifiable and fiducials dtheta1 too. Rigid base only.
 
     Returns
     -------
@@ -472,6 +480,16 @@ def identifiability_report(
         raise EstimationError(f"Expected at least 3 poses for a registration, got {len(qa)}")
     names, J = _jacobian(model, qa, cands, base, rows)
     n_base = len(_base_names(base))
+    if base_reference is not None:
+        if base != "rigid":
+            raise EstimationError("Expected a rigid base with a base reference, got affine")
+        # a reference point moves with the base only: f + v + w x f, over its known components
+        # (unknown components of f enter only the lever arm; 0 there is a fine linearisation)
+        Jr = _base_columns(np.asarray(base_reference.p_base), "rigid")
+        Jr = Jr * np.sqrt(np.asarray(base_reference.weights))[:, None, None]
+        rows_ref = np.zeros((int(base_reference.known.sum()), J.shape[1]))
+        rows_ref[:, :n_base] = Jr[base_reference.known]
+        J = np.vstack([J, rows_ref])
     norms = np.linalg.norm(J, axis=0)
     scale_ref = float(np.max(norms))
     zero = norms <= 1e-12 * scale_ref
@@ -800,6 +818,37 @@ def parse_parameter_list(model: RobotModel, text: str | None) -> list[str]:
     return _check_names(model, names, "--parameters")
 
 
+def _cli_reference(args: Any) -> BaseReference | None:
+    """The base reference of ``identify --base-plane N`` / ``--fiducials FILE`` (positions only)."""
+    from robacc.base_reference import (
+        BaseReference,
+        mounting_plane_points,
+        plane_point_names,
+        read_fiducials,
+    )
+
+    n_plane = int(getattr(args, "base_plane", 0) or 0)
+    fid_file = getattr(args, "fiducials", None)
+    if n_plane < 0:
+        raise EstimationError(f"Expected --base-plane N >= 0, got {n_plane}")
+    names: list[str] = []
+    parts: list[FloatArray] = []
+    known: list[NDArray[np.bool_]] = []
+    if n_plane:
+        names += plane_point_names(n_plane)
+        parts.append(mounting_plane_points(n_plane))
+        known.append(np.tile([False, False, True], (n_plane, 1)))
+    if fid_file:
+        fid = read_fiducials(fid_file)
+        names += list(fid)
+        parts.append(np.array(list(fid.values())).reshape(-1, 3))
+        known.append(np.ones((len(fid), 3), dtype=bool))
+    if not names:
+        return None
+    p = np.vstack(parts)
+    return BaseReference(points=tuple(names), p_base=p, known=np.vstack(known), p_tracker=p)
+
+
 def cli_identifiability(args: Any, say: Callable[[str], None]) -> int:
     """``robacc identify --robot R --poses poses.csv [--parameters all|offsets|dd1,...]``.
 
@@ -820,9 +869,16 @@ def cli_identifiability(args: Any, say: Callable[[str], None]) -> int:
             path=str(args.poses),
         )
     params = parse_parameter_list(model, getattr(args, "parameters", None))
+    reference = _cli_reference(args)
     report = identifiability_report(
-        model, q=poses.q, parameters=params, base=getattr(args, "base", None) or "rigid"
+        model,
+        q=poses.q,
+        parameters=params,
+        base=getattr(args, "base", None) or "rigid",
+        base_reference=reference,
     )
+    if reference is not None:
+        say(f"with an independent base reference: {reference.describe()}")
     say(format_report(report))
     doc = report.to_dict()
     dev_name = getattr(args, "deviations", None)
