@@ -222,6 +222,32 @@ def assess_with(
     return build
 
 
+def assess_fiducials(text: str, meas: Callable[[Inputs], str] | None = None) -> Builder:
+    """assess with a fiducials CSV ``text`` (and optionally other measurements)."""
+    inner = assess_with(meas=meas)
+
+    def build(d: Path, inp: Inputs) -> list[str]:
+        fp = write(d, "fid.csv", text)
+        return [*inner(d, inp), "--fiducials", str(fp)]
+
+    return build
+
+
+def with_plane_shots(meas: str) -> str:
+    """The measurements plus two cycles of two mounting-plane points BP_01, BP_02."""
+    t = rows(meas)
+    head = t[0]
+    extra = []
+    for name, xyz in (("BP_01", ("1500", "200", "-400")), ("BP_02", ("1300", "-250", "-401"))):
+        for cycle in ("1", "2"):
+            r = ["0"] * len(head)
+            r[head.index("point")], r[head.index("cycle")] = name, cycle
+            for col, v in zip(("x_mm", "y_mm", "z_mm"), xyz, strict=True):
+                r[head.index(col)] = v
+            extra.append(r)
+    return join(t + extra)
+
+
 def simulate_with(
     *,
     poses: Callable[[Inputs], str | bytes] | None = None,
@@ -941,6 +967,63 @@ def _cases() -> list[Case]:
         )
     )
     add(Case("accept-model-file-bom", plan_with(model_file(lambda t: "\ufeff" + t)), ok=True))
+    # ---- base reference: fiducials file and mounting-plane shots
+    F = "fid.csv"
+    fid_head = "point,x_mm,y_mm,z_mm\n"
+    add(Case("fiducials-empty", assess_fiducials(""), (F, "empty file")))
+    add(
+        Case("fiducials-missing-column", assess_fiducials("point,x_mm,y_mm\nN1,1,2\n"), (F, "z_mm"))
+    )
+    add(
+        Case(
+            "fiducials-not-a-number",
+            assess_fiducials(fid_head + "N1,1,2,3\nN2,1,zwei,3\n"),
+            (F, "row 3", "y_mm"),
+        )
+    )
+    add(
+        Case(
+            "fiducials-infinite",
+            assess_fiducials(fid_head + "N1,1,2,inf\n"),
+            (F, "row 2", "z_mm"),
+        )
+    )
+    add(
+        Case(
+            "fiducials-duplicated-point",
+            assess_fiducials(fid_head + "N1,1,2,3\nN1,1,2,3\n"),
+            (F, "row 3", "twice"),
+        )
+    )
+    add(
+        Case(
+            "fiducials-reserved-plane-name",
+            assess_fiducials(fid_head + "BP_01,1,2,3\n"),
+            (F, "row 2", "reserved"),
+        )
+    )
+    add(
+        Case(
+            "fiducials-never-measured",
+            assess_fiducials(fid_head + "N1,1,2,3\n"),
+            (M, "'N1' has no shot"),
+        )
+    )
+    add(
+        Case(
+            "simulate-negative-base-plane",
+            simulate_with(extra=("--base-plane", "-1")),
+            ("--base-plane",),
+        )
+    )
+    add(
+        Case(
+            "accept-mounting-plane-shots",
+            assess_with(meas=lambda i: with_plane_shots(i.meas9)),
+            ok=True,
+            check=report_check,
+        )
+    )
     return c
 
 

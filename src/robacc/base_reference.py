@@ -215,7 +215,8 @@ def split_base_reference(
     if not is_ref.any():
         if fid:
             raise DataFileError(
-                f"no shot of the fiducials {', '.join(sorted(fid)[:6])} in the measurements",
+                f"fiducial {sorted(fid)[0]!r} has no shot in the measurements (none of the "
+                f"{len(fid)} fiducials has)",
                 path=meas.source,
                 column="point",
             )
@@ -225,7 +226,9 @@ def split_base_reference(
     missing = sorted(set(fid) - set(names))
     if missing:
         raise DataFileError(
-            f"fiducial {missing[0]!r} has no shot in the measurements", path=meas.source
+            f"fiducial {missing[0]!r} has no shot in the measurements",
+            path=meas.source,
+            column="point",
         )
     p_base = np.zeros((len(names), 3))
     known = np.zeros((len(names), 3), dtype=bool)
