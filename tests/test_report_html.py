@@ -246,3 +246,12 @@ def test_report_in_chromium(chromium, page, tmp_path):
     png = shot.read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert struct.unpack(">II", png[16:24]) == (1200, 2000)
+
+
+def test_base_reference_is_shown():
+    doc = _doc()
+    assert "base reference" not in render_report_html(doc)
+    doc["base_reference"] = {"kind": "12 mounting-plane points <BP>", "rms_residual_mm": 0.0014}
+    page = render_report_html(doc)
+    assert "<th>base reference</th><td>12 mounting-plane points &lt;BP&gt;, RMS residual" in page
+    assert "0.0014 mm" in page

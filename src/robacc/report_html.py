@@ -360,6 +360,12 @@ def render_report_html(
     out.append(
         f"<tr><th>RMS residual</th><td>{_num(reg.get('rms_residual_mm'), '.4f')} mm</td></tr>"
     )
+    ref: Mapping[str, Any] = doc.get("base_reference") or {}
+    if ref:
+        out.append(
+            f"<tr><th>base reference</th><td>{_esc(ref.get('kind', '?'))}, RMS residual "
+            f"{_num(ref.get('rms_residual_mm'), '.4f')} mm (known minus measured)</td></tr>"
+        )
     out.append("</table>")
     if "T_tracker_base" in reg:
         out.append(
