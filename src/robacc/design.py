@@ -1010,6 +1010,13 @@ def cli_design(model: RobotModel, args: argparse.Namespace, say: Callable[[str],
         write_poses(args.output, poses)
     for line in criterion_table(design):
         say(line)
+    if {"dd1", "dtheta1"} & set(design.removed):
+        say(
+            "dd1 and dtheta1 act exactly like a base shift along and a turn about z0, so no TCP "
+            "pose can identify them: measure a few points on the mounting plane too (BP_01.. in "
+            "the measurements, see simulate --base-plane) for dd1, and fiducials with known base "
+            "coordinates (assess --fiducials) for dtheta1"
+        )
     say(
         f"{'point':5s} {'x_mm':>9s} {'y_mm':>9s} {'z_mm':>9s} {'roll':>8s} {'pitch':>8s} {'yaw':>8s}  "
         + " ".join(f"{f'q{j + 1}_deg':>9s}" for j in range(model.n_joints))
