@@ -144,6 +144,110 @@ def test_closed_loop_with_a_joint_harmonic(ur10):
     np.testing.assert_allclose(res.predict_base(q) @ T[:3, :3].T + T[:3, 3], p, atol=1e-8)
 
 
+def test_closed_loop_with_base_tilt(ur10):
+    """A mounting that tilts by (2e-5, 3e-5) rad/(N m) times the arm's gravity moment (up to some
+    2 mrad), with joint 2, 3 compliance on top: both come back, and predict_base reproduces the
+    data."""
+    from robacc.calibration import gravity_moments, gravity_torques
+    from robacc.frames import matrix_from_rotvec
+
+    rng = np.random.default_rng(13)
+    c_true = np.array([2e-6, 3e-6])  # rad/(N m)
+    t_true = np.array([2e-5, 3e-5])  # rad/(N m)
+    rows = ur10.rows.copy()
+    rows[:6] += DELTA
+    rows[-1] = tool_row_from_offset(PROBE)
+    nominal = ur10.with_rows(np.vstack([ur10.dh, tool_row_from_offset((0.0, 0.0, 0.109))]))
+    train = []
+    for name, T in (("S1", _placement(0.3, (2.0, 0.5, -0.4))), ("S2", _placement(1.0, (1, 1, 0)))):
+        q = rng.uniform(-np.pi, np.pi, size=(200, 6))
+        q[:, 1] = rng.uniform(-2.5, -0.5, 200)
+        q_eff = q.copy()
+        q_eff[:, 1:3] += c_true * gravity_torques(nominal, q)
+        phi = np.zeros((200, 3))
+        phi[:, :2] = t_true * gravity_moments(nominal, q)
+        p_base = np.einsum(
+            "nij,nj->ni", matrix_from_rotvec(phi), tcp_position(ur10, q_eff, rows=rows)
+        )
+        train.append((name, q, p_base @ T[:3, :3].T + T[:3, 3]))
+    res = calibrate(ur10, train, compliance=True, base_tilt=True, probe0=(0.0, 0.0, 0.109))
+    assert res.success
+    assert res.base_tilt is not None and res.compliance is not None
+    np.testing.assert_allclose(res.base_tilt, t_true, rtol=1e-6)
+    np.testing.assert_allclose(res.compliance, c_true, rtol=1e-5)
+    assert max(s["rms_mm"] for s in res.train.values()) < 1e-6
+    q, p = train[1][1], train[1][2]
+    T = res.T_tracker_base["S2"]
+    np.testing.assert_allclose(res.predict_base(q) @ T[:3, :3].T + T[:3, 3], p, atol=1e-9)  # m
+    # without the tilt term the same data leave millimetre residuals
+    plain = calibrate(ur10, train, compliance=True, probe0=(0.0, 0.0, 0.109))
+    assert min(s["rms_mm"] for s in plain.train.values()) > 0.05
+
+
+def _series_with_rotations(model, rows, R_flange_probe, T, n, rng, name):
+    """Positions and probe orientations ``T_tracker_base @ FK(q) @ R_flange_probe`` of n poses."""
+    from robacc.kinematics import chain_columns
+
+    q = rng.uniform(-np.pi, np.pi, size=(n, 6))
+    frames, _ = chain_columns(rows, q, model.convention, keep=True)
+    R_base_flange = np.stack(frames[5][:3], axis=1).transpose(2, 0, 1)
+    p = frames[-1][3].T @ T[:3, :3].T + T[:3, 3]
+    return (name, q, p), T[:3, :3] @ R_base_flange @ R_flange_probe
+
+
+def test_closed_loop_with_orientations_recovers_the_probe_rotation(ur10):
+    """Noise-free positions and orientations: the flange-to-probe rotation comes back exactly, and
+    orientation removes the near redundancy of the wrist (theta5, a5), (alpha5, d5)."""
+    from robacc.frames import matrix_from_rotvec, rotvec_from_matrix
+
+    rng = np.random.default_rng(11)
+    rows = ur10.rows.copy()
+    rows[:6] += DELTA  # joint 6 undisturbed: its deviations are gauges of the probe pose
+    rows[-1] = tool_row_from_offset(PROBE)
+    R_fp = matrix_from_rotvec([0.02, -0.01, 1.55])
+    train, rotations = [], {}
+    for name, T in (("S1", _placement(0.3, (2.0, 0.5, -0.4))), ("S2", _placement(1.0, (1, 1, 0)))):
+        series, R = _series_with_rotations(ur10, rows, R_fp, T, 120, rng, name)
+        train.append(series)
+        rotations[name] = R
+    res = calibrate(ur10, train, probe0=(0.0, 0.0, 0.109), rotations=rotations)
+    assert res.success
+    assert res.R_flange_probe is not None
+    np.testing.assert_allclose(res.R_flange_probe, R_fp, atol=1e-9)  # rad
+    np.testing.assert_allclose(
+        [res.parameters[f"probe_r{a}"] for a in "xyz"], rotvec_from_matrix(R_fp), atol=1e-9
+    )
+    np.testing.assert_allclose(res.probe, PROBE, atol=1e-9)  # m
+    for j in (2, 3, 4, 5):
+        for k, kind in enumerate(("theta", "d", "a", "alpha")):
+            if f"d{kind}{j}" in res.parameters:
+                assert res.parameters[f"d{kind}{j}"] == pytest.approx(DELTA[j - 1, k], abs=1e-9)
+    assert max(s["rms_mm"] for s in res.train.values()) < 1e-6
+    assert max(res.orientation_rms_deg.values()) < 1e-7
+    assert res.nearly_redundant == []
+    # positions alone leave the wrist nearly redundant: a far worse conditioned problem
+    pos_only = calibrate(ur10, train, probe0=(0.0, 0.0, 0.109))
+    assert res.condition_number < 0.1 * pos_only.condition_number
+    assert pos_only.R_flange_probe is None and "probe_rx" not in pos_only.parameters
+
+
+def test_orientation_input_is_checked(ur10):
+    rng = np.random.default_rng(12)
+    rows = ur10.rows.copy()
+    rows[-1] = tool_row_from_offset(PROBE)
+    series, R = _series_with_rotations(ur10, rows, np.eye(3), np.eye(4), 20, rng, "S1")
+    from robacc.errors import EstimationError
+
+    with pytest.raises(EstimationError, match="for 'S1'"):
+        calibrate(ur10, [series], rotations={"other": R})
+    with pytest.raises(EstimationError, match="shape"):
+        calibrate(ur10, [series], rotations={"S1": R[:-1]})
+    with pytest.raises(EstimationError, match="rotation matrices"):
+        calibrate(ur10, [series], rotations={"S1": 1.01 * R})
+    with pytest.raises(EstimationError, match="orientation_scale"):
+        calibrate(ur10, [series], rotations={"S1": R}, orientation_scale=0.0)
+
+
 def test_write_calibration(tmp_path, ur10):
     rng = np.random.default_rng(3)
     rows = ur10.rows.copy()
@@ -199,6 +303,51 @@ def test_real_leave_one_out_d(ipa):
     res = calibrate(load_model("ur10"), train, compliance=True, probe0=(0.0, 0.0, 0.093))
     v = validate(res, ("D", s["D"].q, s["D"].p_tracker))
     assert v["rms_mm"] <= 0.55
+
+
+def test_real_base_tilt_full_train_abc_test_d(ipa):
+    # the mounting tilt lowers the held-out RMS on every leave-one-out fold (measured, mm, with
+    # compliance; without the tilt in brackets): A 0.4726 (0.4873), B 0.4273 (0.4449),
+    # C 0.4910 (0.5090), D 0.4364 (0.4404)
+    train = [(k, ipa[k].q, ipa[k].p_tracker) for k in "ABC"]
+    probe0 = ipa["A"].T_flange_probe_init[:3, 3]
+    res = calibrate(load_model("ur10"), train, compliance=True, base_tilt=True, probe0=probe0)
+    assert res.success
+    assert res.base_tilt is not None
+    # consistent over the folds, 2.0e-5 .. 2.9e-5 rad/(N m): some 2.5 mrad at the largest moment
+    assert np.all((1e-5 < res.base_tilt) & (res.base_tilt < 4e-5))
+    v = validate(res, ("D", ipa["D"].q, ipa["D"].p_tracker))
+    assert v["rms_mm"] == pytest.approx(0.4364, abs=0.002)
+    assert all(np.isfinite(list(res.std_errors.values())))
+
+
+def test_real_orientations_full_train_abc_test_d(ipa):
+    # T-Mac orientations (scale 0.3 m/rad) on A, B, C: D held out at 0.4365 mm RMS, against 0.4404
+    # from positions alone (test_real_full_train_abc_test_d); measured leave-one-out, all four:
+    # A 0.4796 (0.4873), B 0.4385 (0.4449), C 0.5077 (0.5090), D 0.4365 (0.4404) mm
+    train = [(k, ipa[k].q, ipa[k].p_tracker) for k in "ABC"]
+    rotations = {k: ipa[k].R_tracker for k in "ABC"}
+    probe0 = ipa["A"].T_flange_probe_init[:3, 3]
+    res = calibrate(load_model("ur10"), train, compliance=True, probe0=probe0, rotations=rotations)
+    assert res.success
+    assert res.condition_number < 200  # about 1e4 from positions alone
+    assert res.nearly_redundant == []
+    v = validate(res, ("D", ipa["D"].q, ipa["D"].p_tracker))
+    assert v["rms_mm"] == pytest.approx(0.4365, abs=0.002)
+    # the orientation residual is model error, some 25x the T-Mac's repeatability of 0.002 deg
+    assert all(0.03 < x < 0.08 for x in res.orientation_rms_deg.values())  # deg
+    # with the mounting tilt too: 0.4213 (leave-one-out A 0.4732, B 0.4242, C 0.4919, D 0.4213)
+    both = calibrate(
+        load_model("ur10"),
+        train,
+        compliance=True,
+        base_tilt=True,
+        probe0=probe0,
+        rotations=rotations,
+    )
+    assert validate(both, ("D", ipa["D"].q, ipa["D"].p_tracker))["rms_mm"] == pytest.approx(
+        0.4213, abs=0.002
+    )
 
 
 @pytest.mark.slow

@@ -2,13 +2,19 @@
 
 The model predicts the measured probe position of series ``s`` as
 
-``p_tracker = T_tracker_base[s] @ FK(q + c * tau(q), rows + delta) @ probe``
+``p_tracker = T_tracker_base[s] @ Rot(t * M(q)) @ FK(q + c * tau(q), rows + delta) @ probe``
 
 with one 6-DoF base registration per series (every series has its own tracker placement), the DH
 deviations ``delta`` of joints 1..n shared by all series, the probe position ``probe`` [m] in the
 flange frame and, optionally, gravity compliance of joints 2 and 3: the joint deflects by
 ``c_j * tau_j`` [rad], with ``tau_j`` [N m] the gravity torque about joint j's axis computed from the
-nominal kinematics and the model's link masses (a unit mass per link where the model has none).
+nominal kinematics and the model's link masses (a unit mass per link where the model has none);
+and a tilt of the whole arm about the base x and y axes, ``t_x M_x``, ``t_y M_y`` [rad], with
+``M`` [N m] the arm's gravity moment about the base origin (a compliant mounting).
+
+With measured probe orientations, ``R_tracker = T_tracker_base[s] @ R_base_flange(q) @
+R_flange_probe`` adds three residuals per point (a rotation vector scaled to a length) and the
+three parameters of ``R_flange_probe``.
 
 Everything is estimated at once by Levenberg-Marquardt on the stacked residuals of all series, with
 column scaling. The stacked Jacobian (3 n_total x ~45) is never formed: each series contributes its
@@ -36,6 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robacc.errors import EstimationError
+from robacc.frames import matrix_from_rotvec, nearest_rotation, rotvec_from_matrix
 from robacc.identification import _cross_into, param_columns_from_frames
 from robacc.kinematics import chain_columns
 from robacc.model import PARAM_KINDS, RobotModel
@@ -53,6 +60,9 @@ GRAVITY = 9.81
 """[m/s^2], along -z of the robot base."""
 COMPLIANT_JOINTS = (2, 3)
 """1-based joints whose gravity deflection is modelled when ``compliance=True``."""
+ORIENTATION_SCALE = 0.3
+"""[m/rad] weight of orientation residuals against position residuals: the ratio of the T-Mac's
+position to orientation repeatability in the IPA data (median std about 10 um and 0.002 deg)."""
 
 
 @dataclass(frozen=True)
@@ -147,6 +157,64 @@ def _exp_so3(w: FloatArray) -> FloatArray:
     return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
 
 
+def _flange_rotations(frame: tuple[FloatArray, ...]) -> FloatArray:
+    """Rotation matrices ``(n, 3, 3)`` of a chain frame given as (x, y, z, o) columns ``(3, n)``."""
+    return np.stack(frame[:3], axis=1).transpose(2, 0, 1)
+
+
+def _rotation_columns(
+    frames: Sequence[tuple[FloatArray, ...]], convention: str, nj: int
+) -> FloatArray:
+    """Angular Jacobian of the flange frame w.r.t. the DH deviations of joints 1..nj.
+
+    Returns an array of shape ``(4 nj, 3, n)``: the base-frame rotation increment [rad/rad] per
+    flat parameter (row-major ``theta, d, a, alpha``); zero for the lengths ``d`` and ``a``.
+    """
+    n = frames[0][0].shape[1]
+    out = np.zeros((4 * nj, 3, n))
+    for i in range(nj):
+        x, _, z, _ = frames[i]
+        if i:
+            px, _, pz, _ = frames[i - 1]
+        else:
+            px = np.zeros((3, n))
+            px[0] = 1.0
+            pz = np.zeros((3, n))
+            pz[2] = 1.0
+        if convention == "dh":
+            out[4 * i], out[4 * i + 3] = pz, x  # theta about z_{i-1}, alpha about x_i
+        else:
+            out[4 * i], out[4 * i + 3] = z, px  # theta about z_i, alpha about x_{i-1}
+    return out
+
+
+def _check_rotations(
+    rotations: Mapping[str, ArrayLike] | None, data: Sequence[tuple[str, FloatArray, FloatArray]]
+) -> list[FloatArray] | None:
+    """The measured orientations ``(n, 3, 3)`` of every series, in series order, or None."""
+    if rotations is None:
+        return None
+    out = []
+    for name, q, _ in data:
+        if name not in rotations:
+            raise EstimationError(
+                f"Expected measured rotations for every training series, got none for {name!r}"
+            )
+        R = np.asarray(rotations[name], dtype=float)
+        if R.shape != (q.shape[0], 3, 3) or not np.all(np.isfinite(R)):
+            raise EstimationError(
+                f"Expected finite rotations of shape ({q.shape[0]}, 3, 3) for series {name!r}, "
+                f"got {R.shape}"
+            )
+        err = float(np.max(np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3))))
+        if err > 1e-6 or np.any(np.linalg.det(R) <= 0):
+            raise EstimationError(
+                f"Expected rotation matrices for series {name!r}, got R^T R - I up to {err:.1e}"
+            )
+        out.append(R)
+    return out
+
+
 def tool_row_from_offset(offset: ArrayLike) -> FloatArray:
     """The tool row ``(theta, d, a, alpha)`` of a flange-frame offset ``(x, y, z)`` [m]."""
     x, y, z = (float(v) for v in np.asarray(offset, dtype=float).reshape(3))
@@ -195,6 +263,46 @@ def gravity_torques(model: RobotModel, q: ArrayLike, joints: Sequence[int] = (2,
     return out
 
 
+def gravity_moments(model: RobotModel, q: ArrayLike) -> FloatArray:
+    """Gravity moment of the arm about the base x and y axes through the base origin [N m].
+
+    The same mass model as :func:`gravity_torques` (link k's mass halfway between DH frame origins
+    k-1 and k, 1 kg where the model has none), gravity along -z of the base: for a mass ``m`` at
+    ``r``, ``r x (0, 0, -m g) = m g (-r_y, r_x, 0)``.
+
+    Parameters
+    ----------
+    model : RobotModel
+    q : array_like, shape (n, n_joints)
+        Joint values [rad].
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        ``(M_x, M_y)`` [N m] in the base frame.
+    """
+    q = np.asarray(q, dtype=float)
+    n, nj = q.shape
+    frames, _ = chain_columns(model.rows, q, model.convention, keep=True)
+    origins = [np.zeros((3, n))] + [f[3] for f in frames[:nj]]
+    assert model.masses is not None
+    m = np.where(np.isfinite(model.masses), model.masses, 1.0)
+    out = np.zeros((n, 2))
+    for k in range(nj):
+        com = 0.5 * (origins[k] + origins[k + 1])
+        out[:, 0] -= m[k] * GRAVITY * com[1]
+        out[:, 1] += m[k] * GRAVITY * com[0]
+    return out
+
+
+def _tilted(frames: list[Any], tilt: FloatArray, moments: FloatArray) -> list[Any]:
+    """The chain frames turned about the base origin by the base tilt ``(t_x M_x, t_y M_y, 0)``."""
+    phi = np.zeros((moments.shape[0], 3))
+    phi[:, :2] = moments * tilt
+    R = matrix_from_rotvec(phi)  # (n, 3, 3)
+    return [tuple(np.einsum("nij,jn->in", R, v) for v in f) for f in frames]
+
+
 # -------------------------------------------------------------------------------------- result
 
 
@@ -234,6 +342,17 @@ class CalibrationResult:
     success : bool
     message : str
     iterations : int
+    terms : JointTerms
+        The joint-deflection terms whose coefficients ``compliance`` holds.
+    R_flange_probe : ndarray, shape (3, 3) or None
+        Orientation of the probe in the flange frame, when orientations were fitted; its rotation
+        vector is ``parameters["probe_rx"/"probe_ry"/"probe_rz"]`` [rad].
+    orientation_rms_deg : dict of str to float
+        RMS angle [deg] of the orientation residual per training series (empty without
+        orientations).
+    base_tilt : ndarray, shape (2,) or None
+        Tilt compliances ``(tilt_x, tilt_y)`` [rad/(N m)] of the robot's mounting about the base x
+        and y axes (see :func:`gravity_moments`), or None when not modelled.
     """
 
     model: RobotModel
@@ -253,11 +372,14 @@ class CalibrationResult:
     message: str = ""
     iterations: int = 0
     terms: JointTerms = field(default_factory=JointTerms)
+    R_flange_probe: FloatArray | None = None
+    orientation_rms_deg: dict[str, float] = field(default_factory=dict)
+    base_tilt: FloatArray | None = None
 
     def predict_base(self, q: ArrayLike) -> FloatArray:
         """Probe positions [m] in the base frame for joints ``q (n, n_joints)``."""
         q = np.asarray(q, dtype=float)
-        return _positions(self.model, self.nominal, q, self.compliance, self.terms)
+        return _positions(self.model, self.nominal, q, self.compliance, self.terms, self.base_tilt)
 
 
 def _positions(
@@ -266,6 +388,7 @@ def _positions(
     q: FloatArray,
     c: FloatArray | None,
     terms: JointTerms,
+    tilt: FloatArray | None = None,
 ) -> FloatArray:
     q_eff = q.copy()
     if c is not None and len(terms):
@@ -273,6 +396,8 @@ def _positions(
         for col, j in enumerate(terms.joints):
             q_eff[:, j - 1] += c[col] * basis[:, col]
     frames, _ = chain_columns(model.rows, q_eff, model.convention, keep=False)
+    if tilt is not None:
+        frames = _tilted(frames, tilt, gravity_moments(nominal, q))
     return np.ascontiguousarray(frames[-1][3].T)
 
 
@@ -384,6 +509,9 @@ def calibrate(
     compliance: bool = False,
     harmonics: Sequence[int] = (),
     probe0: ArrayLike = (0.0, 0.0, 0.0),
+    rotations: Mapping[str, ArrayLike] | None = None,
+    orientation_scale: float = ORIENTATION_SCALE,
+    base_tilt: bool = False,
     max_iter: int = 50,
     tol: float = 1e-5,
 ) -> CalibrationResult:
@@ -402,6 +530,22 @@ def calibrate(
         (see :class:`JointTerms`).
     probe0 : array_like, shape (3,)
         Start value of the probe position in the flange frame [m].
+    rotations : mapping of str to ndarray (n, 3, 3), optional
+        Measured probe orientation ``R_tracker_probe`` of every training series, by series name.
+        When given, the orientation residuals ``orientation_scale * log(R_meas R_pred^T)`` [m]
+        (a rotation vector in the tracker frame, scaled to a length) join the position residuals,
+        and the flange-to-probe rotation ``R_flange_probe`` (3 parameters ``probe_rx/ry/rz``
+        [rad], shared by all series) is estimated too. Orientation constrains the wrist, where
+        position data alone leaves (theta5, a5) and (alpha5, d5) nearly redundant.
+    orientation_scale : float
+        [m] per [rad] of orientation residual; the default is the ratio of the T-Mac's position
+        to orientation repeatability in the IPA data (about 10 um / 35 urad, see
+        :data:`ORIENTATION_SCALE`).
+    base_tilt : bool
+        Also estimate the tilt of the whole arm about the base origin under its gravity moment,
+        ``phi = (tilt_x M_x(q), tilt_y M_y(q), 0)`` [rad] with :func:`gravity_moments` from the
+        nominal kinematics: a compliant mounting (pedestal, table) or joint-1 bearing. A constant
+        tilt is part of the base registration; this one changes with the pose.
     max_iter : int
         Levenberg-Marquardt iterations at most.
     tol : float
@@ -426,6 +570,14 @@ def calibrate(
     nominal = model.with_rows(rows0)
     terms = joint_terms(compliance=compliance, harmonics=tuple(harmonics))
     nc = len(terms)
+    R_meas = _check_rotations(rotations, data)
+    L = float(orientation_scale)
+    if R_meas is not None and not (math.isfinite(L) and L > 0):
+        raise EstimationError(f"Expected a positive finite orientation_scale [m/rad], got {L!r}")
+    n_rot = 3 if R_meas is not None else 0
+    n_tilt = 2 if base_tilt else 0
+    moments = [gravity_moments(nominal, q) for _, q, _ in data] if n_tilt else []
+    n_rows = 6 if R_meas is not None else 3  # residual rows per point
     taus = [term_basis(terms, nominal, q) for _, q, _ in data]
 
     S = len(data)
@@ -433,13 +585,16 @@ def calibrate(
     names = [f"base_{s}_{k}" for s in names_s for k in _BASE_KEYS]
     names += [*dh_names, "probe_x", "probe_y", "probe_z"]
     names += terms.names
+    names += ["tilt_x", "tilt_y"][:n_tilt]
+    names += ["probe_rx", "probe_ry", "probe_rz"][:n_rot]
     i_dh = 6 * S
     i_probe = i_dh + 4 * nj
     i_c = i_probe + 3
-    n_par = i_c + nc
+    i_rot = i_c + nc + n_tilt  # c holds the joint-term coefficients, then the tilt compliances
+    n_par = i_rot + n_rot
 
     delta = np.zeros((nj, 4))
-    c = np.zeros(nc)
+    c = np.zeros(nc + n_tilt)
     # Per series, the Jacobian has 6 base columns of its own and n_shared columns shared by all:
     # it is kept as local blocks (k_local, 3 n) whose Gram matrices are assembled into the global
     # (n_par, n_par) normal matrix, never as the stacked (3 n_total, n_par) matrix.
@@ -449,11 +604,15 @@ def calibrate(
     theta_cols = [4 * (j - 1) for j in terms.joints]
     p_cols = [np.ascontiguousarray(p.T) for _, _, p in data]  # (3, n) measured
 
-    State = tuple[FloatArray, FloatArray, FloatArray, list[FloatArray]]  # delta, probe, c, bases
+    # delta, probe, c, bases, R_flange_probe
+    State = tuple[FloatArray, FloatArray, FloatArray, list[FloatArray], FloatArray]
 
     def forward(state: State) -> tuple[float, list[FloatArray], list[Any], list[FloatArray]]:
-        """Cost, residuals (3, n), chain frames and predictions (3, n) of every series."""
-        delta, probe, c, bases = state
+        """Cost, residuals (n_rows, n), chain frames and predictions (3, n) of every series.
+
+        Residual rows 0..2 are positions [m], rows 3..5 (with rotations) the scaled orientation
+        error ``L log(R_meas R_pred^T)`` [m], both in the tracker frame."""
+        delta, probe, c, bases, Rfp = state
         rows = rows0.copy()
         rows[:nj] += delta
         rows[-1] = tool_row_from_offset(probe)
@@ -465,9 +624,15 @@ def calibrate(
                 q_eff[:, terms.joints[col] - 1] += c[col] * tau[:, col]
             # keep=True costs nothing extra: the frames are computed anyway
             frames, _ = chain_columns(rows, q_eff, model.convention, keep=True)
+            if n_tilt:
+                frames = _tilted(frames, c[nc:], moments[s])
             T = bases[s]
             pred = T[:3, :3] @ frames[-1][3] + T[:3, 3:4]  # (3, n), tracker frame
             r = p_cols[s] - pred
+            if R_meas is not None:
+                R_pred = T[:3, :3] @ _flange_rotations(frames[nj - 1]) @ Rfp  # (n, 3, 3)
+                e = rotvec_from_matrix(R_meas[s] @ np.swapaxes(R_pred, 1, 2))
+                r = np.vstack([r, L * e.T])
             cost += float(np.einsum("ij,ij->", r, r))
             res.append(r)
             frames_all.append(frames)
@@ -492,23 +657,45 @@ def calibrate(
             n = pred.shape[1]
             # base-frame columns of the shared parameters: DH, probe (flange axes), compliance
             Bc = np.empty((n_shared, 3, n))
+            Bc[n_shared - n_rot :] = 0.0  # the probe rotation does not move the probe point
             Bc[: 4 * nj] = param_columns_from_frames(frames, model.convention, dh_flat)
             fx, fy, fz, _ = frames[nj - 1]
             Bc[4 * nj], Bc[4 * nj + 1], Bc[4 * nj + 2] = fx, fy, fz
             for col, k in enumerate(theta_cols):
                 Bc[4 * nj + 3 + col] = Bc[k] * tau[:, col]
+            if n_tilt:
+                # d p / d tilt_k = M_k (e_k x p), to first order in the (mrad) tilt
+                px, py, pz = frames[-1][3]
+                i_t = 4 * nj + 3 + nc
+                Bc[i_t] = np.stack([np.zeros(n), -pz, py]) * moments[s][:, 0]
+                Bc[i_t + 1] = np.stack([pz, np.zeros(n), -px]) * moments[s][:, 1]
             # The normal equations are those of the residuals rotated into the base frame,
             # R^T r (the same norm, and J^T J is unchanged by rotating every 3-row block): the
             # shared columns then need no rotation, only the six base columns do.
-            Jl = np.empty((6 + n_shared, 3, n))
+            Jl = np.zeros((6 + n_shared, n_rows, n))
             pb = R.T @ pred  # = p_base + R^T t
             for k in range(3):
                 # left twist of T_tracker_base: d pred = e_k x pred -> base frame: R_k x pb
-                _cross_into(Jl[k], np.broadcast_to(R[k][:, None], (3, n)), pb)
-                Jl[3 + k] = R[k][:, None]
-            Jl[6:] = Bc
-            r = R.T @ r
-            J2 = Jl.reshape(6 + n_shared, 3 * n)
+                _cross_into(Jl[k, :3], np.broadcast_to(R[k][:, None], (3, n)), pb)
+                Jl[3 + k, :3] = R[k][:, None]
+            Jl[6:, :3] = Bc
+            if n_rot:
+                # angular increments of the probe frame, base frame, scaled by L: the base
+                # rotation turns it by R^T e_k = R_k; theta (and the joint terms) about the joint
+                # axis, alpha about x_i; d, a and the probe position not at all; the probe
+                # rotation (R_flange_probe <- exp(w) R_flange_probe) about the flange axes
+                for k in range(3):
+                    Jl[k, 3:] = L * R[k][:, None]
+                Ja = L * _rotation_columns(frames, model.convention, nj)
+                Jl[6 : 6 + 4 * nj, 3:] = Ja
+                for col, k in enumerate(theta_cols):
+                    Jl[6 + 4 * nj + 3 + col, 3:] = Ja[k] * tau[:, col]
+                for k in range(n_tilt):
+                    Jl[6 + 4 * nj + 3 + nc + k, 3 + k] = L * moments[s][:, k]
+                for k in range(3):
+                    Jl[6 + n_shared - 3 + k, 3:] = L * frames[nj - 1][k]
+            r = np.vstack([R.T @ r[i : i + 3] for i in range(0, n_rows, 3)])
+            J2 = Jl.reshape(6 + n_shared, n_rows * n)
             li = local_index[s]
             A_l, g_l = _gram(J2, r.reshape(-1))
             A[np.ix_(li, li)] += A_l
@@ -531,6 +718,16 @@ def calibrate(
     bases: list[FloatArray] = []
     for _, q, p in data:
         bases.append(_kabsch(_positions(nominal, nominal, q, None, terms), p))
+    Rfp = np.eye(3)
+    if R_meas is not None:
+        # start: the rotation that best maps the nominal flange orientations onto the measured
+        # probe orientations (the chordal mean of R_pred^T R_meas over all points)
+        acc = np.zeros((3, 3))
+        for s, (_, q, _) in enumerate(data):
+            frames, _ = chain_columns(rows0, q, model.convention, keep=True)
+            R_tf = bases[s][:3, :3] @ _flange_rotations(frames[nj - 1])
+            acc += np.einsum("nji,njk->ik", R_tf, R_meas[s])
+        Rfp = nearest_rotation(acc)
     protected = set(range(6 * S))
     free: list[int] = []
     dropped_idx: list[int] = []
@@ -543,7 +740,7 @@ def calibrate(
     # sit exactly on the flange axis, which makes a few nearly redundant parameters exactly so.
     # It uses the nominal DH table (structural redundancy: joints 2, 3, 4 exactly parallel).
     for _pass in range(3):
-        F = factor_at((np.zeros_like(delta), probe, np.zeros_like(c), bases))
+        F = factor_at((np.zeros_like(delta), probe, np.zeros_like(c), bases, Rfp))
         new_free, dropped_idx, weak, cond = _drop_redundant(F, names, protected)
         if new_free == free:
             break
@@ -552,8 +749,8 @@ def calibrate(
         fixed[free] = False
         delta.reshape(-1)[fixed[i_dh:i_probe]] = 0.0
         probe[fixed[i_probe:i_c]] = probe0_arr[fixed[i_probe:i_c]]
-        c[fixed[i_c:]] = 0.0
-        cost, res, frames_all, preds = forward((delta, probe, c, bases))
+        c[fixed[i_c:i_rot]] = 0.0
+        cost, res, frames_all, preds = forward((delta, probe, c, bases, Rfp))
         A, g, _ = normal(bases, res, frames_all, preds)
         lam = 1e-3
         for _it in range(1, max_iter + 1):
@@ -578,8 +775,9 @@ def calibrate(
                 trial = (
                     delta + step[i_dh:i_probe].reshape(nj, 4),
                     probe + step[i_probe:i_c],
-                    c + step[i_c:],
+                    c + step[i_c:i_rot],
                     nb,
+                    _exp_so3(step[i_rot:]) @ Rfp if n_rot else Rfp,
                 )
                 cost_new, res_new, frames_new, preds_new = forward(trial)
                 if cost_new <= cost:
@@ -591,7 +789,7 @@ def calibrate(
                 message = "no further decrease of the cost"
                 break
             rel = (cost - cost_new) / max(cost, 1e-300)
-            delta, probe, c, bases = trial
+            delta, probe, c, bases, Rfp = trial
             cost, res, frames_all, preds = cost_new, res_new, frames_new, preds_new
             lam = max(lam / 10.0, 1e-9)
             A, g, _ = normal(bases, res, frames_all, preds)
@@ -603,7 +801,8 @@ def calibrate(
             success = False
             message = "maximum number of iterations reached"
     it = it_total
-    r = np.concatenate([rr.T.reshape(-1) for rr in res])
+    r = np.concatenate([rr[:3].T.reshape(-1) for rr in res])  # positions only
+    n_res = sum(rr.size for rr in res)
 
     # statistics from the column-scaled normal matrix at the solution (cond ~ 1e4 after the rank
     # test, so squaring costs ~1e-8 relative accuracy in the standard errors, harmless)
@@ -611,14 +810,15 @@ def calibrate(
     sc = np.sqrt(np.diag(Af))
     sc[sc == 0] = 1.0
     eig, V = np.linalg.eigh(Af / np.outer(sc, sc))
-    dof = max(r.size - len(free), 1)
+    dof = max(n_res - len(free), 1)
     sigma2 = cost / dof
     cov_s = (V / eig) @ V.T * sigma2
     std = np.full(n_par, np.nan)
     std[free] = np.sqrt(np.diag(cov_s)) / sc
     std[dropped_idx] = 0.0
 
-    values = np.concatenate([np.zeros(6 * S), delta.reshape(-1), probe, c])
+    rot = rotvec_from_matrix(Rfp) if n_rot else np.zeros(0)
+    values = np.concatenate([np.zeros(6 * S), delta.reshape(-1), probe, c, rot])
     keep = range(6 * S, n_par)
     parameters = {names[i]: float(values[i]) for i in keep if i not in dropped_idx}
     std_errors = {names[i]: float(std[i]) for i in keep if i not in dropped_idx}
@@ -632,11 +832,17 @@ def calibrate(
         n3 = 3 * q.shape[0]
         residuals[name] = r[off : off + n3].reshape(-1, 3)
         off += n3
+    orientation_rms_deg = {
+        name: math.degrees(math.sqrt(float(np.mean(np.sum(rr[3:] ** 2, axis=0))))) / L
+        for name, rr in zip(names_s, res, strict=True)
+        if n_rot
+    }
     return CalibrationResult(
         model=calibrated,
         nominal=nominal,
         probe=probe,
-        compliance=c.copy() if nc else None,
+        compliance=c[:nc].copy() if nc else None,
+        base_tilt=c[nc:].copy() if n_tilt else None,
         terms=terms,
         delta=delta,
         T_tracker_base=dict(zip(names_s, bases, strict=True)),
@@ -650,6 +856,8 @@ def calibrate(
         success=success,
         message=message,
         iterations=it,
+        R_flange_probe=Rfp.copy() if n_rot else None,
+        orientation_rms_deg=orientation_rms_deg,
     )
 
 
@@ -704,7 +912,11 @@ _ANGLE_KINDS = {"theta", "alpha"}
 def _with_units(parameters: Mapping[str, float]) -> dict[str, float]:
     out = {}
     for name, v in parameters.items():
-        if name.startswith("probe_"):
+        if name.startswith("tilt_"):
+            out[f"{name}_rad_per_Nm"] = v
+        elif name.startswith("probe_r"):
+            out[f"{name}_deg"] = math.degrees(v)
+        elif name.startswith("probe_"):
             out[f"{name}_mm"] = v * 1e3
         elif name.startswith("c") and name[1:].isdigit():
             out[f"{name}_rad_per_Nm"] = v
@@ -734,6 +946,7 @@ def calibration_document(
         "dropped": list(result.dropped),
         "nearly_redundant": [list(g) for g in result.nearly_redundant],
         "condition_number": result.condition_number,
+        "orientation_rms_deg": dict(result.orientation_rms_deg),
         "T_tracker_base": {k: v.tolist() for k, v in result.T_tracker_base.items()},
         "success": result.success,
         "message": result.message,
@@ -763,10 +976,13 @@ def write_calibration(
     json_path = out / "calibration.json"
     write_text_atomic(model_path, model_to_toml(result.model))
     doc = calibration_document(result, validation)
-    if result.compliance is not None:
+    if result.compliance is not None or result.base_tilt is not None:
+        extra = list(result.terms.names) + (
+            ["tilt_x", "tilt_y"] if result.base_tilt is not None else []
+        )
         doc["notes"] = [
             "model.toml holds the calibrated geometry and probe; the model-file format has no "
-            f"joint deflection terms, so {', '.join(result.terms.names)} (in parameters) apply on "
+            f"joint deflection terms, so {', '.join(extra)} (in parameters) apply on "
             "top of it (robacc.calibration.CalibrationResult.predict_base)"
         ]
         if model_only:
@@ -783,7 +999,14 @@ def _letters(text: str) -> list[str]:
 
 
 def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
-    """``robacc calibrate --robot R --ipa DIR --train A,B,C --test D [--compliance] -o OUTDIR``."""
+    """``robacc calibrate --robot R --ipa DIR --train A,B,C --test D [--compliance]
+    [--no-base-tilt] [--harmonics J,...] [--orientation-scale M] -o OUTDIR``.
+
+    ``--compliance`` estimates the gravity compliance of joints 2, 3 and the tilt of the mounting
+    (``base_tilt`` of :func:`calibrate`) unless ``--no-base-tilt``. ``--orientation-scale`` [m/rad]
+    adds the T-Mac orientation residuals with that weight (0, the default, fits positions only;
+    :data:`ORIENTATION_SCALE` is the noise ratio).
+    """
     from robacc.errors import DataFileError
     from robacc.io.ipa import ipa_series_dir, read_ipa_series
     from robacc.model import load_model
@@ -800,22 +1023,44 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     train = [(k, series[k].q, series[k].p_tracker) for k in train_l]
     probe0 = series[train_l[0]].T_flange_probe_init[:3, 3]
     harmonics = [int(j) for j in _letters(getattr(args, "harmonics", None) or "")]
+    # T-Mac orientations only when asked (--orientation-scale M, e.g. 0.3): they make the wrist
+    # identifiable, but on top of the base tilt they do not lower the held-out RMS on every fold
+    scale = getattr(args, "orientation_scale", None)
+    scale = 0.0 if scale is None else float(scale)
+    if not (math.isfinite(scale) and scale >= 0):
+        raise DataFileError(f"expected --orientation-scale >= 0 [m/rad], got {scale!r}")
+    rotations = {k: series[k].R_tracker for k in train_l} if scale > 0 else None
+    compliance = bool(args.compliance)
     result = calibrate(
-        model, train, compliance=bool(args.compliance), harmonics=harmonics, probe0=probe0
+        model,
+        train,
+        compliance=compliance,
+        harmonics=harmonics,
+        probe0=probe0,
+        rotations=rotations,
+        orientation_scale=scale if scale > 0 else ORIENTATION_SCALE,
+        # the mounting tilt comes with the gravity compliance (lower held-out RMS on every
+        # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
+        base_tilt=compliance and bool(getattr(args, "base_tilt", True)),
     )
     validation = {k: validate(result, (k, series[k].q, series[k].p_tracker)) for k in test_l}
     model_only: dict[str, dict[str, Any]] = {}
-    if result.compliance is not None:
+    if result.compliance is not None or result.base_tilt is not None:
         # model.toml cannot carry joint terms: say what the file alone predicts on the test series
         geometric = nominal_result(result.model, result.probe)
         model_only = {k: validate(geometric, (k, series[k].q, series[k].p_tracker)) for k in test_l}
     say(f"calibrated {model.name} on {','.join(train_l)}: {result.message}")
     say(f"dropped as redundant: {', '.join(result.dropped) or 'none'}")
     say(f"condition number {result.condition_number:.3g}")
+    if result.orientation_rms_deg:
+        say(
+            "orientation residual RMS: "
+            + ", ".join(f"{k} {v * 1e3:.1f} mdeg" for k, v in result.orientation_rms_deg.items())
+        )
     say(format_table(result.train, validation))
     if model_only:
         say(
-            "model.toml alone (without the joint terms) on the test series: "
+            "model.toml alone (without the deflection terms) on the test series: "
             + ", ".join(f"{k} {v['rms_mm']:.3f} mm RMS" for k, v in model_only.items())
         )
     if getattr(args, "output", None):

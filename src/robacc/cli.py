@@ -360,7 +360,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--ipa", required=True, metavar="DIR", help="the IPA data set folder")
     s.add_argument("--train", required=True, help="training series, e.g. A,B,C")
     s.add_argument("--test", required=True, help="held-out series, e.g. D")
-    s.add_argument("--compliance", action="store_true", help="gravity compliance of joints 2, 3")
+    s.add_argument(
+        "--compliance",
+        action="store_true",
+        help="gravity compliance of joints 2, 3 and the tilt of the mounting",
+    )
+    s.add_argument(
+        "--no-base-tilt",
+        dest="base_tilt",
+        action="store_false",
+        help="with --compliance: leave out the mounting tilt under the arm's gravity moment",
+    )
+    s.add_argument(
+        "--orientation-scale",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="also fit the T-Mac orientations, weighted M [m/rad] against positions "
+        "(0.3 = their noise ratio); 0 = positions only (default)",
+    )
     s.add_argument(
         "--harmonics",
         metavar="J,...",
