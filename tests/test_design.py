@@ -229,3 +229,22 @@ def test_design_on_the_offsets_beats_the_iso_points(kuka, pool):
     assert d.value > d.reference["ISO 9"] + 0.15
     assert d.reference["ISO 9"] > d.reference["ISO 5"] + 0.5
     assert d.condition_number < d.reference_condition["ISO 9"] < d.reference_condition["ISO 5"]
+
+
+def test_full_study_takes_any_robot_placement_and_design():
+    """A reused design, an array of deviations and a placement of one's own: noise-free the same
+    as the built-in name would give, and bad deviations are refused."""
+    from robacc.model import load_deviations as load
+
+    base = run_full_study(seed=3)
+    dev = load("paper-tab-3-3-corrected").delta
+    T = paper_instrument_pose(orthonormalize=True)
+    again = run_full_study(seed=3, deviations=dev, design=base.design)
+    np.testing.assert_allclose(again.iso[9].predicted, base.iso[9].predicted, atol=1e-12)
+    moved = run_full_study(seed=3, deviations=-dev, T_base_tracker=T, design=base.design)
+    assert moved.design is base.design
+    # other signs, other actual errors; the prediction still follows them
+    assert not np.allclose(moved.iso[9].actual, base.iso[9].actual)
+    assert moved.iso[9].rel_predicted.max() < 1.5e-2
+    with pytest.raises(EstimationError, match="deviations of shape"):
+        run_full_study(seed=3, deviations=np.zeros((6, 4)), design=base.design)

@@ -1069,6 +1069,8 @@ def cpa_paper_study(
     joint2_deg: Sequence[float] = DEFAULT_JOINT2_DEG,
     noise: Any = "paper",
     base_plane: int = 0,
+    deviations: str | ArrayLike = "paper-tab-3-3-corrected",
+    T_base_tracker: ArrayLike | None = None,
 ) -> CpaStudy:
     """The paper's scenario (KR 6, Tab 3.3 corrected, (3.7) as printed, noise (3.8)) with CPA.
 
@@ -1079,7 +1081,9 @@ def cpa_paper_study(
     (then only the gauges remain: the floor of the method on this robot). With ``base_plane > 0``
     that many mounting-plane points (:func:`robacc.base_reference.mounting_plane_points`,
     ``cpa_cycles`` shots each, drawn after the CPA campaign) set the origin's height, and dd1 is
-    observed instead of left to the gauge.
+    observed instead of left to the gauge. ``deviations`` (a built-in name or file, or the
+    ``(n_joints + 1, 4)`` array, SI) and ``T_base_tracker`` (default (3.7) as printed) change the
+    actual robot and the instrument placement.
     """
     from robacc.base_reference import mounting_plane_points, plane_point_names
     from robacc.model import apply_deviations, load_deviations, load_model
@@ -1092,10 +1096,20 @@ def cpa_paper_study(
     )
 
     model = load_model("kuka-kr6-r900-sixx")
-    actual = apply_deviations(
-        model, load_deviations("paper-tab-3-3-corrected", n_rows=model.n_joints + 1)
+    if isinstance(deviations, str):
+        delta = load_deviations(deviations, n_rows=model.n_joints + 1).delta
+    else:
+        delta = np.asarray(deviations, dtype=float)
+        if delta.shape != model.rows.shape or not np.all(np.isfinite(delta)):
+            raise EstimationError(
+                f"Expected finite deviations of shape {model.rows.shape}, got {delta.shape}"
+            )
+    actual = apply_deviations(model, delta)
+    T_bt = (
+        paper_instrument_pose(orthonormalize=False)
+        if T_base_tracker is None
+        else np.asarray(T_base_tracker, dtype=float)
     )
-    T_bt = paper_instrument_pose(orthonormalize=False)
     origin_true = tracker_from_base(T_bt)[:3, 3]
     if isinstance(noise, str) and noise == "paper":
         noise = PaperNoise()

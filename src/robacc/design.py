@@ -761,10 +761,12 @@ def run_full_study(
     criterion: str = "D",
     orientation_spread_deg: float = 30.0,
     robot: str = "kuka-kr6-r900-sixx",
-    deviations: str = "paper-tab-3-3-corrected",
+    deviations: str | ArrayLike = "paper-tab-3-3-corrected",
     cycles: int = 30,
     base_plane: int = 0,
     plane_flatness: float = 0.0,
+    T_base_tracker: ArrayLike | None = None,
+    design: Design | None = None,
 ) -> FullStudy:
     """The ``full`` method on ``n_design`` designed poses in the paper's scenario.
 
@@ -792,6 +794,12 @@ def run_full_study(
     plane_flatness : float
         Standard deviation of the mounting surface's height at each point [m] (form error of the
         plate, unknown to the estimator).
+    deviations : str or array_like, shape (n_joints + 1, 4)
+        The actual robot's DH deviations: a built-in name or file, or the array itself (SI).
+    T_base_tracker : array_like, shape (4, 4), optional
+        Instrument placement; default the paper's (3.7) as printed.
+    design : Design, optional
+        Reuse these designed poses (the candidate and design streams are then not drawn).
     """
     from robacc.base_reference import BaseReference, mounting_plane_points, plane_point_names
     from robacc.model import apply_deviations, load_deviations, load_model
@@ -803,19 +811,31 @@ def run_full_study(
     )
 
     model = load_model(robot)
-    dev = load_deviations(deviations, n_rows=model.n_joints + 1)
-    actual = apply_deviations(model, dev)
-    T_bt = paper_instrument_pose(orthonormalize=False)
+    if isinstance(deviations, str):
+        delta = load_deviations(deviations, n_rows=model.n_joints + 1).delta
+    else:
+        delta = np.asarray(deviations, dtype=float)
+        if delta.shape != model.rows.shape or not np.all(np.isfinite(delta)):
+            raise EstimationError(
+                f"Expected finite deviations of shape {model.rows.shape}, got {delta.shape}"
+            )
+    actual = apply_deviations(model, delta)
+    T_bt = (
+        paper_instrument_pose(orthonormalize=False)
+        if T_base_tracker is None
+        else np.asarray(T_base_tracker, dtype=float)
+    )
     noise = PaperNoise()
     ss = np.random.SeedSequence(seed).spawn(5)
     rngs = [np.random.default_rng(s) for s in ss]
-    cand = candidate_poses(
-        model,
-        n_candidates=n_candidates,
-        rng=rngs[0],
-        orientation_spread_deg=orientation_spread_deg,
-    )
-    design = d_optimal_design(model, cand, n_design, rng=rngs[1], criterion=criterion)
+    if design is None:
+        cand = candidate_poses(
+            model,
+            n_candidates=n_candidates,
+            rng=rngs[0],
+            orientation_spread_deg=orientation_spread_deg,
+        )
+        design = d_optimal_design(model, cand, n_design, rng=rngs[1], criterion=criterion)
     q = design.poses.q
     assert q is not None
     meas = simulate_measurements(
