@@ -104,6 +104,9 @@ def test_identifiability_and_notes(page):
     assert "<code>dtheta1</code>: same effect as a rotation" in page
     assert "<li>AP depends on the registration; RP does not.</li>" in page
     assert "dtheta2_deg" in page
+    # the standard error sits beside its value, not in a row of its own
+    assert "<td><code>dtheta2_deg</code></td><td class=num>0.5</td><td class=num>0.06</td>" in page
+    assert "dtheta2_std_deg" not in page
 
 
 def test_self_contained_with_three_sized_figures(page):

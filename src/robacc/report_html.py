@@ -401,10 +401,17 @@ def render_report_html(
     out.append("<h2>Identified parameters</h2>")
     identified: Mapping[str, Any] = doc.get("identified") or {}
     if identified:
-        out.append("<table><tr><th>parameter</th><th>value</th></tr>")
+        # value and standard error side by side: "dd1_mm" pairs with "dd1_std_mm"
+        out.append("<table><tr><th>parameter</th><th>value</th><th>standard error</th></tr>")
         for k, v in identified.items():
+            name, _, unit = k.rpartition("_")
+            if name.endswith("_std"):
+                continue
+            std = identified.get(f"{name}_std_{unit}") if name else None
+            std_cell = "—" if std is None else _num(std, ".3g")
             out.append(
-                f"<tr><td><code>{_esc(k)}</code></td><td class=num>{_num(v, '.6g')}</td></tr>"
+                f"<tr><td><code>{_esc(k)}</code></td><td class=num>{_num(v, '.6g')}</td>"
+                f"<td class=num>{std_cell}</td></tr>"
             )
         out.append("</table>")
     else:
