@@ -75,7 +75,7 @@ def test_residuals_vanish_for_exact_shots_and_see_a_height_error(rng):
     assert ref.n_plane == 12 and ref.n_fiducials == 0
     assert "12 mounting-plane points" in ref.describe()
     np.testing.assert_allclose(ref.residuals(T_tb[:3, :3], T_tb[:3, 3]), 0.0, atol=1e-12)
-    # the base 1 mm higher than the shots say: every plane residual is -1 mm... in z only
+    # the base frame 1 mm higher than the shots say: every (z-only) plane residual is +1 mm
     T_up = T_tb @ transform(np.eye(3), [0.0, 0.0, 1e-3])
     np.testing.assert_allclose(ref.residuals(T_up[:3, :3], T_up[:3, 3]), 1e-3, atol=1e-12)
 
@@ -165,7 +165,7 @@ def test_full_study_with_the_mounting_plane_meets_the_target():
     assert s.estimate.delta[0, 1] == pytest.approx(0.04e-3, abs=0.005e-3)
     for k in (5, 9):
         r = s.iso[k].rel_predicted
-        # measured: 0.009 / 0.017 % (5 points), 0.013 / 0.034 % (9); without the plane
+        # measured: 0.011 / 0.027 % (5 points), 0.015 / 0.044 % (9); without the plane
         # 0.83 / 0.85 % and 0.74 / 1.18 %
         assert r.mean() < 0.1e-2 and r.max() < 0.2e-2
         assert without.iso[k].rel_predicted.mean() > 0.6e-2
@@ -318,3 +318,51 @@ def test_cli_identify_with_the_mounting_plane(tmp_path):
     a = json.loads((tmp_path / "a.json").read_text())
     b = json.loads((tmp_path / "b.json").read_text())
     assert "dd1" in a["unidentifiable"] and "dd1" not in b["unidentifiable"]
+
+
+def test_fiducials_in_the_full_study_fix_dtheta1_but_their_tolerance_costs():
+    plane = run_full_study(seed=0, base_plane=12)
+    both = run_full_study(seed=0, base_plane=12, fiducials=4)
+    assert "dtheta1" in plane.estimate.identifiability.unidentifiable
+    assert "dtheta1" not in both.estimate.identifiability.unidentifiable
+    assert both.base_reference is not None and both.base_reference.n_fiducials == 4
+    assert both.base_reference.n_plane == 12
+    off = run_full_study(seed=0, base_plane=12, fiducials=4, fiducial_tolerance=0.02e-3)
+    for k in (5, 9):
+        # exact drawings: as good as the plane; 0.02 mm drawing errors: worse than the plane alone
+        assert both.iso[k].rel_predicted.mean() < 0.1e-2
+        assert off.iso[k].rel_predicted.mean() > 2 * plane.iso[k].rel_predicted.mean()
+
+
+def test_merge_references_and_masks():
+    a = _plane_reference(np.eye(4), n=2)
+    F = np.array([[0.1, 0.0, 0.0]])
+    b = BaseReference(points=("F1",), p_base=F, known=np.ones((1, 3), bool), p_tracker=F)
+    from robacc.base_reference import merge_references
+
+    m = merge_references([a, b])
+    assert m is not None and m.points == ("BP_01", "BP_02", "F1")
+    np.testing.assert_array_equal(m.plane_mask, [True, True, False])
+    assert m.n_plane == 2 and m.n_fiducials == 1
+    assert merge_references([]) is None and merge_references([a]) is a
+    with pytest.raises(EstimationError, match="distinct"):
+        merge_references([a, a])
+    with pytest.raises(EstimationError, match=r"weights as a float or of shape \(2,\)"):
+        BaseReference(
+            points=a.points,
+            p_base=a.p_base,
+            known=a.known,
+            p_tracker=a.p_tracker,
+            weights=[1.0, 2.0, 3.0],
+        )
+
+
+def test_poses_may_not_use_the_plane_prefix(tmp_path):
+    from robacc.io import read_poses
+
+    f = tmp_path / "poses.csv"
+    f.write_text(
+        "point,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\nP1,1,2,3,0,0,0\nBP_1,1,2,3,0,0,0\n"
+    )
+    with pytest.raises(DataFileError, match="row 3.*reserved"):
+        read_poses(f)

@@ -1011,6 +1011,13 @@ def _cases() -> list[Case]:
     )
     add(
         Case(
+            "poses-reserved-plane-name",
+            simulate_with(poses=lambda i: set_cell(i.poses9, 3, "point", "BP_01")),
+            (P, "row 3", "reserved"),
+        )
+    )
+    add(
+        Case(
             "simulate-negative-base-plane",
             simulate_with(extra=("--base-plane", "-1")),
             ("--base-plane",),

@@ -11,12 +11,15 @@ the robot that a positioning-error estimate then misses. Measuring the base itse
   base's height and tilt, so ``dd1`` becomes identifiable.
 - **fiducials** (any other names, listed with base coordinates in a fiducials CSV
   ``point,x_mm,y_mm,z_mm``): nests or dowel holes whose full base coordinates are known from the
-  drawing. They also fix the base's yaw (so ``dtheta1``), but a drawing tolerance of a few hundredths
-  of a millimetre at a 0.15 m radius turns the base by about 0.1 mrad: on the paper's scenario that
-  spoils the estimate more than the 0.04 mm ``dd1`` it recovers (``robacc.design.run_full_study``).
+  drawing. They also fix the base's yaw, so ``dtheta1`` becomes identifiable, but a drawing
+  tolerance of a few hundredths of a millimetre at a 0.15 m radius turns the base by about 0.1 mrad,
+  about 0.1 mm at the ISO cube: on the paper's scenario (where ``dtheta1 = 0``) 4 fiducials known
+  to 0.02 mm make the estimate worse than the plane alone
+  (``benchmarks/experiments/full_study.py 20 12 0 4 0.02``).
 
 The residual of a reference point is ``known - measured`` in the base frame, over its known
-components only, weighted like a pose's (cycle-averaged) position unless told otherwise.
+components only, weighted like a pose's (cycle-averaged) position unless told otherwise. Reported
+RMS residuals of a reference are per known component (a plane point has one), not 3-D distances.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +36,9 @@ from robacc._arrays import frozen_array
 from robacc.datasets import Measurements
 from robacc.errors import DataFileError, EstimationError
 from robacc.frames import skew
+
+if TYPE_CHECKING:
+    from robacc.simulation import NoiseModel
 
 FloatArray = NDArray[np.float64]
 
@@ -72,7 +78,12 @@ class BaseReference:
         known = np.array(self.known, dtype=bool)
         known.setflags(write=False)
         object.__setattr__(self, "known", known)
-        w = np.broadcast_to(np.asarray(self.weights, dtype=float), (k,)).copy()
+        w_in = np.asarray(self.weights, dtype=float)
+        if w_in.ndim > 1 or (w_in.ndim == 1 and w_in.shape != (k,)):
+            raise EstimationError(
+                f"Expected weights as a float or of shape ({k},), got {w_in.shape}"
+            )
+        w = np.broadcast_to(w_in, (k,)).copy()
         object.__setattr__(self, "weights", frozen_array(w))
         if k == 0:
             raise EstimationError("Expected at least one base reference point, got none")
@@ -91,9 +102,14 @@ class BaseReference:
         return len(self.points)
 
     @property
+    def plane_mask(self) -> NDArray[np.bool_]:
+        """Which points are mounting-plane points (only z known), shape (k,)."""
+        return np.asarray(self.known[:, 2] & ~self.known[:, 0] & ~self.known[:, 1])
+
+    @property
     def n_plane(self) -> int:
         """Number of mounting-plane points (only z known)."""
-        return int(np.sum(self.known[:, 2] & ~self.known[:, 0] & ~self.known[:, 1]))
+        return int(np.sum(self.plane_mask))
 
     @property
     def n_fiducials(self) -> int:
@@ -161,6 +177,86 @@ def mounting_plane_points(
     a = 2 * np.pi * np.arange(n) / n
     r = np.where(np.arange(n) % 2 == 0, r_min, r_max)
     return np.column_stack([r * np.cos(a), r * np.sin(a), np.full(n, float(z))])
+
+
+def simulate_plane_shots(
+    n: int,
+    *,
+    T_base_tracker: ArrayLike,
+    noise: NoiseModel | None,
+    cycles: int,
+    rng: np.random.Generator,
+    flatness: float = 0.0,
+) -> tuple[Measurements, FloatArray]:
+    """Simulated tracker shots of ``n`` mounting-plane points (:func:`mounting_plane_points`).
+
+    Parameters
+    ----------
+    n : int
+    T_base_tracker : array_like, shape (4, 4)
+        Instrument placement [m].
+    noise : NoiseModel or None
+        As in :func:`robacc.simulation.simulate_campaign`.
+    cycles : int
+        Shots per point.
+    rng : numpy.random.Generator
+        Draws the plate's form error (if ``flatness > 0``), then the shots.
+    flatness : float
+        Standard deviation of the plate's height at each point [m], unknown to the estimators.
+
+    Returns
+    -------
+    (Measurements, ndarray (n, 3))
+        The shots (points ``BP_01..``) and the nominal base coordinates of the points [m].
+    """
+    from robacc.simulation import simulate_measurements
+
+    plane = mounting_plane_points(n)
+    surface = plane.copy()
+    if flatness > 0:
+        surface[:, 2] += rng.normal(0.0, flatness, n)
+    shots = simulate_measurements(
+        p_actual_base=surface,
+        T_base_tracker=T_base_tracker,
+        noise=noise,
+        cycles=cycles,
+        rng=rng,
+        point_names=plane_point_names(n),
+    )
+    return shots, plane
+
+
+def plane_reference(
+    shots: Measurements, plane: ArrayLike, *, weights: float = 1.0
+) -> BaseReference:
+    """The :class:`BaseReference` of mounting-plane shots (cycle-averaged; only z known)."""
+    names = tuple(shots.names())
+    p = np.asarray(plane, dtype=float)
+    return BaseReference(
+        points=names,
+        p_base=p,
+        known=np.tile([False, False, True], (len(names), 1)),
+        p_tracker=shots.mean_positions(names),
+        weights=weights,
+    )
+
+
+def merge_references(refs: Sequence[BaseReference]) -> BaseReference | None:
+    """One :class:`BaseReference` of several (None for none); point names must differ."""
+    if not refs:
+        return None
+    if len(refs) == 1:
+        return refs[0]
+    names = [p for r in refs for p in r.points]
+    if len(set(names)) != len(names):
+        raise EstimationError(f"Expected distinct base reference point names, got {names}")
+    return BaseReference(
+        points=tuple(names),
+        p_base=np.vstack([r.p_base for r in refs]),
+        known=np.vstack([r.known for r in refs]),
+        p_tracker=np.vstack([r.p_tracker for r in refs]),
+        weights=np.concatenate([r.weights for r in refs]),
+    )
 
 
 def plane_point_names(n: int) -> tuple[str, ...]:

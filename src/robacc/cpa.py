@@ -215,8 +215,9 @@ class CpaResult:
     gauges : tuple of str
         What CPA cannot observe and how the frame is fixed there.
     d1 : float or None
-        Observed height of joint 2's common-normal foot above the origin [m] (``d1 + dd1``), when
-        mounting-plane points set the origin; None when it is placed at the nominal d1.
+        Observed height above the origin, along z0, of the foot on joint 1's axis of the common
+        normal of axes 1 and 2 [m] (``d1 + dd1``), when mounting-plane points set the origin; None
+        when the origin is placed at the nominal d1.
     """
 
     T_tracker_base: FloatArray
@@ -1085,7 +1086,7 @@ def cpa_paper_study(
     ``(n_joints + 1, 4)`` array, SI) and ``T_base_tracker`` (default (3.7) as printed) change the
     actual robot and the instrument placement.
     """
-    from robacc.base_reference import mounting_plane_points, plane_point_names
+    from robacc.base_reference import simulate_plane_shots
     from robacc.model import apply_deviations, load_deviations, load_model
     from robacc.planning import plan_iso_test
     from robacc.simulation import (
@@ -1151,16 +1152,10 @@ def cpa_paper_study(
             )
             plane = None
             if base_plane > 0:
-                names = plane_point_names(base_plane)
-                m_plane = simulate_measurements(
-                    p_actual_base=mounting_plane_points(base_plane),
-                    T_base_tracker=T_bt,
-                    noise=noise,
-                    cycles=cpa_cycles,
-                    rng=rng,
-                    point_names=names,
+                m_plane, _ = simulate_plane_shots(
+                    base_plane, T_base_tracker=T_bt, noise=noise, cycles=cpa_cycles, rng=rng
                 )
-                plane = m_plane.mean_positions(names)
+                plane = m_plane.mean_positions(m_plane.names())
             out = cpa_method(model, poses, meas, fit=fit, plane_tracker=plane)
             rows.append(np.abs(out["positioning_error"] - e_act) / e_act)
             origins.append(float(np.linalg.norm(out["T_tracker_base"][:3, 3] - origin_true)))

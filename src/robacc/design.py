@@ -742,7 +742,7 @@ class FullStudy:
         difference from ``actual`` is the part no measurement can reveal (the gauge: δd1, δθ1 as
         base motions; with mounting-plane points only δθ1).
     base_reference : BaseReference or None
-        The simulated mounting-plane shots, when ``base_plane > 0``.
+        The simulated mounting-plane and fiducial shots, if any.
     """
 
     seed: int
@@ -767,6 +767,8 @@ def run_full_study(
     plane_flatness: float = 0.0,
     T_base_tracker: ArrayLike | None = None,
     design: Design | None = None,
+    fiducials: int = 0,
+    fiducial_tolerance: float = 0.0,
 ) -> FullStudy:
     """The ``full`` method on ``n_design`` designed poses in the paper's scenario.
 
@@ -800,8 +802,14 @@ def run_full_study(
         Instrument placement; default the paper's (3.7) as printed.
     design : Design, optional
         Reuse these designed poses (the candidate and design streams are then not drawn).
+    fiducials : int
+        Number of fiducials (known x, y, z) on a 0.15 m circle on the mounting plate, measured
+        like the rest (0: none).
+    fiducial_tolerance : float
+        Standard deviation of each fiducial coordinate's drawing error [m] (the estimator uses
+        the drawing values).
     """
-    from robacc.base_reference import BaseReference, mounting_plane_points, plane_point_names
+    from robacc.base_reference import merge_references, plane_reference, simulate_plane_shots
     from robacc.model import apply_deviations, load_deviations, load_model
     from robacc.simulation import (
         PaperNoise,
@@ -849,34 +857,54 @@ def run_full_study(
     T_tb = tracker_from_base(T_bt)
     ref: BaseReference | None = None
     ref_exact: BaseReference | None = None
+    refs: list[BaseReference] = []
+    refs_exact: list[BaseReference] = []
     if base_plane > 0:
-        plane = mounting_plane_points(base_plane)
-        names = plane_point_names(base_plane)
-        surface = plane.copy()
-        surface[:, 2] += rngs[4].normal(0.0, plane_flatness, base_plane)
-        shots = simulate_measurements(
-            p_actual_base=surface,
+        shots, plane = simulate_plane_shots(
+            base_plane,
+            T_base_tracker=T_bt,
+            noise=noise,
+            cycles=cycles,
+            rng=rngs[4],
+            flatness=plane_flatness,
+        )
+        refs.append(plane_reference(shots, plane))
+        refs_exact.append(
+            BaseReference(
+                points=refs[-1].points,
+                p_base=plane,
+                known=refs[-1].known,
+                p_tracker=apply_transform(T_tb, plane),
+            )
+        )
+    if fiducials > 0:
+        # nests on a 0.15 m circle on the mounting plate; the estimator gets the drawing values,
+        # the tracker sees the nests where they are (off by the drawing tolerance)
+        a = 2 * np.pi * (np.arange(fiducials) + 0.5) / fiducials
+        F = np.column_stack([0.15 * np.cos(a), 0.15 * np.sin(a), np.zeros(fiducials)])
+        F_true = F + rngs[4].normal(0.0, fiducial_tolerance, F.shape)
+        names = tuple(f"F{i + 1}" for i in range(fiducials))
+        fshots = simulate_measurements(
+            p_actual_base=F_true,
             T_base_tracker=T_bt,
             noise=noise,
             cycles=cycles,
             rng=rngs[4],
             point_names=names,
         )
-        known = np.tile([False, False, True], (base_plane, 1))
-        ref = BaseReference(
-            points=names,
-            p_base=plane,
-            known=known,
-            p_tracker=shots.mean_positions(names),
-            weights=1.0,
+        full_known = np.ones((fiducials, 3), dtype=bool)
+        refs.append(
+            BaseReference(
+                points=names, p_base=F, known=full_known, p_tracker=fshots.mean_positions(names)
+            )
         )
-        ref_exact = BaseReference(
-            points=names,
-            p_base=plane,
-            known=known,
-            p_tracker=apply_transform(T_tb, plane),
-            weights=1.0,
+        refs_exact.append(
+            BaseReference(
+                points=names, p_base=F, known=full_known, p_tracker=apply_transform(T_tb, F)
+            )
         )
+    ref = merge_references(refs)
+    ref_exact = merge_references(refs_exact)
     est = full_method(
         model, q=q, p_tracker=meas.mean_positions(design.poses.points), base_reference=ref
     )

@@ -221,7 +221,9 @@ class Estimate:
     rms : float
         RMS of the 3-D residual distances [m].
     residuals : ndarray, shape (n, 3)
-        Modelled minus measured positions of the poses in the tracker frame [m].
+        Of the poses [m]: modelled minus measured, tracker frame, for the rigid base; measured
+        minus modelled, base frame, for the affine one (the paper's (2.5) is written in the base
+        frame).
     identifiability : Identifiability
     positioning_error : ndarray, shape (n,)
         ``|X_n - T_base_tracker X_M|`` [m]: commanded against measured-in-estimated-base.

@@ -100,6 +100,15 @@ def read_poses(
         )
     points = parse_names(table, "point")
     _check_unique_points(table, points)
+    for i, name in enumerate(points):
+        # BP_* names a mounting-plane shot (robacc.base_reference), which has no commanded pose
+        if name.startswith("BP_"):
+            raise table.error(
+                f"point {name!r}: the prefix 'BP_' is reserved for mounting-plane shots, which "
+                "are measured only (no commanded pose); rename the pose",
+                row=i,
+                column="point",
+            )
     p_base = np.column_stack(
         [parse_floats(table, c, scale=1e-3, max_abs=MAX_LENGTH_MM) for c in POSITION_COLUMNS]
     )
