@@ -151,7 +151,10 @@ def test_fit_circle_recovers_a_known_circle(seed, radius, arc_deg, n):
     centre = rng.uniform(-2, 2, 3)
     normal = rng.normal(size=3)
     start = rng.uniform(-np.pi, np.pi)
-    angles = start + np.linspace(0.0, np.radians(arc_deg), n, endpoint=arc_deg < 360.0)
+    # at most n points evenly round the whole circle: a longer "arc" would bring the last point
+    # back onto the first (hypothesis found 359.99999999999994 deg with n = 3: two points left)
+    arc = min(arc_deg, 360.0 * (n - 1) / n)
+    angles = start + np.linspace(0.0, np.radians(arc), n)
     p, normal = _circle_points(centre, normal, radius, angles)
     c = fit_circle_3d(p)
     np.testing.assert_allclose(c.centre, centre, atol=1e-8)
