@@ -364,5 +364,5 @@ def test_poses_may_not_use_the_plane_prefix(tmp_path):
     f.write_text(
         "point,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\nP1,1,2,3,0,0,0\nBP_1,1,2,3,0,0,0\n"
     )
-    with pytest.raises(DataFileError, match="row 3.*reserved"):
+    with pytest.raises(DataFileError, match=r"row 3.*reserved"):
         read_poses(f)
