@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -426,3 +427,207 @@ def test_real_full_train_abc_test_d(ipa):
     v = validate(res, ("D", ipa["D"].q, ipa["D"].p_tracker))
     assert v["rms_mm"] == pytest.approx(0.4404, abs=0.002)
     assert all(np.isfinite(list(res.std_errors.values())))
+
+
+# -------------------------------------------------------------- the calibrated predictor on file
+
+
+def _tilted_compliant_series(ur10, rng):
+    """Two synthetic series with joint 2, 3 compliance, a joint-1 harmonic and a mounting tilt."""
+    from robacc.calibration import Predictor, joint_terms
+
+    rows = ur10.rows.copy()
+    rows[:6] += DELTA
+    rows[-1] = tool_row_from_offset(PROBE)
+    nominal = ur10.with_rows(np.vstack([ur10.dh, tool_row_from_offset((0.0, 0.0, 0.109))]))
+    truth = Predictor(
+        model=ur10.with_rows(rows),
+        nominal=nominal,
+        terms=joint_terms(compliance=True, harmonics=[1]),
+        coefficients=np.array([2e-6, 3e-6, 1e-4, -5e-5]),
+        base_tilt=np.array([2e-5, 3e-5]),
+    )
+    train = []
+    for name, T in (("S1", _placement(0.3, (2.0, 0.5, -0.4))), ("S2", _placement(1.0, (1, 1, 0)))):
+        q = rng.uniform(-np.pi, np.pi, size=(80, 6))
+        q[:, 1] = rng.uniform(-2.5, -0.5, 80)
+        train.append((name, q, truth.predict_base(q) @ T[:3, :3].T + T[:3, 3]))
+    return train
+
+
+@pytest.fixture(scope="module")
+def written(ur10, tmp_path_factory):
+    """A calibration with every kind of term, written once: (result, directory)."""
+    rng = np.random.default_rng(17)
+    train = _tilted_compliant_series(ur10, rng)
+    res = calibrate(
+        ur10, train, compliance=True, harmonics=[1], base_tilt=True, probe0=(0.0, 0.0, 0.109)
+    )
+    out = tmp_path_factory.mktemp("cal")
+    write_calibration(res, {}, out)
+    return res, out
+
+
+def test_predictor_round_trip_through_the_files(written):
+    from robacc.calibration import load_calibration
+
+    res, out = written
+    assert res.base_tilt is not None and res.compliance is not None
+    pred = load_calibration(out)
+    assert pred.terms == res.terms and pred.terms.names == ["c2", "c3", "h1s", "h1c"]
+    np.testing.assert_array_equal(pred.coefficients, res.compliance)
+    np.testing.assert_array_equal(pred.base_tilt, res.base_tilt)
+    np.testing.assert_array_equal(pred.nominal.rows, res.nominal.rows)
+    np.testing.assert_array_equal(pred.nominal.masses, res.nominal.masses)
+    q = np.random.default_rng(4).uniform(-np.pi, np.pi, size=(300, 6))
+    atol_m = 1e-12
+    np.testing.assert_allclose(pred.predict_base(q), res.predict_base(q), rtol=0, atol=atol_m)
+    # the pose's translation is the same chain; its rotation is a rotation
+    T = pred.predict_pose(q)
+    np.testing.assert_allclose(T[:, :3, 3], pred.predict_base(q), rtol=0, atol=1e-15)
+    R = T[:, :3, :3]
+    np.testing.assert_allclose(
+        np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-12
+    )
+    # the deflection terms matter: without them the same geometry is off by millimetres
+    assert np.max(np.linalg.norm(pred.predict_base(q) - tcp_position(pred.model, q), axis=1)) > 1e-3
+    assert "mounting tilt" in pred.describe() and "harmonic of joint 1" in pred.describe()
+    doc = json.loads((out / "calibration.json").read_text())
+    for key in ("train", "test", "parameters", "dropped", "nearly_redundant", "condition_number"):
+        assert key in doc  # the keys other tools rely on stay
+    sec = doc["predictor"]
+    assert sec["format"] == 1 and sec["units"].startswith("SI")
+    assert [t["kind"] for t in sec["joint_terms"]] == ["gravity", "gravity", "sin", "cos"]
+
+
+def test_predictor_without_terms_round_trips(tmp_path, ur10):
+    from robacc.calibration import load_calibration
+
+    rng = np.random.default_rng(3)
+    rows = ur10.rows.copy()
+    rows[-1] = tool_row_from_offset(PROBE)
+    train = [_synthetic_series(ur10, rows, _placement(0.1, (1, 0, 0)), 40, rng, "A")]
+    res = calibrate(ur10, train, probe0=PROBE)
+    write_calibration(res, {}, tmp_path)
+    pred = load_calibration(tmp_path)
+    assert pred.coefficients is None and pred.base_tilt is None and len(pred.terms) == 0
+    assert pred.describe() == "DH + probe"
+    q = rng.uniform(-np.pi, np.pi, size=(50, 6))
+    np.testing.assert_allclose(pred.predict_base(q), res.predict_base(q), rtol=0, atol=1e-12)
+
+
+def _edit(key_path, value):
+    """A mutation of calibration.json: set (or, with value ..., delete) a nested key."""
+
+    def mutate(doc):
+        node = doc
+        for k in key_path[:-1]:
+            node = node[k]
+        if value is ...:
+            del node[key_path[-1]]
+        else:
+            node[key_path[-1]] = value
+        return doc
+
+    return mutate
+
+
+@pytest.mark.parametrize(
+    ("mutate", "needles"),
+    [
+        (_edit(["predictor"], ...), ["'predictor'", "older robacc", "re-run robacc calibrate"]),
+        (_edit(["predictor"], [1, 2]), ["'predictor'", "JSON object"]),
+        (_edit(["predictor", "format"], 2), ["predictor.format", "expected format 1, got 2"]),
+        (_edit(["predictor", "n_joints"], 7), ["predictor.n_joints", "expected 6"]),
+        (_edit(["predictor", "convention"], "mdh"), ["predictor.convention", "'dh'"]),
+        (_edit(["predictor", "joint_terms"], ...), ["predictor.joint_terms", "missing key"]),
+        (
+            _edit(["predictor", "nominal_rows"], [[0.0, 0.1, 0.0, 0.0]] * 6),
+            ["predictor.nominal_rows", "list of 7 entries, got a list of 6"],
+        ),
+        (
+            _edit(["predictor", "nominal_rows", 2], [0.0, 0.0, -0.5]),
+            ["predictor.nominal_rows[2]", "list of 4"],
+        ),
+        (
+            _edit(["predictor", "nominal_rows", 1, 2], "a"),
+            ["predictor.nominal_rows[1][2]", "expected a number"],
+        ),
+        (
+            _edit(["predictor", "joint_terms", 0, "coefficient"], float("nan")),
+            ["predictor.joint_terms[0].coefficient", "finite"],
+        ),
+        (
+            _edit(["predictor", "joint_terms", 1, "coefficient"], True),
+            ["predictor.joint_terms[1].coefficient", "expected a number"],
+        ),
+        (
+            _edit(["predictor", "joint_terms", 2, "joint"], 9),
+            ["predictor.joint_terms[2].joint", "between 1 and 6"],
+        ),
+        (
+            _edit(["predictor", "joint_terms", 3, "kind"], "tan"),
+            ["predictor.joint_terms[3].kind", "gravity"],
+        ),
+        (_edit(["predictor", "joint_terms", 0, "joint"], ...), ["joint_terms[0].joint", "missing"]),
+        (
+            _edit(["predictor", "base_tilt_rad_per_Nm"], [1e-5]),
+            ["predictor.base_tilt_rad_per_Nm", "list of 2"],
+        ),
+        (
+            _edit(["predictor", "base_tilt_rad_per_Nm", 1], float("inf")),
+            ["predictor.base_tilt_rad_per_Nm[1]", "finite"],
+        ),
+        (
+            _edit(["predictor", "nominal_masses_kg", 1], -1.0),
+            ["predictor.nominal_masses_kg[1]", "mass >= 0"],
+        ),
+        (_edit(["predictor", "gravity_m_per_s2"], 9.80665), ["gravity_m_per_s2", "9.81"]),
+    ],
+)
+def test_load_calibration_names_file_and_key(written, tmp_path, mutate, needles):
+    import shutil
+
+    from robacc.calibration import load_calibration
+    from robacc.errors import ModelFileError
+
+    _, out = written
+    d = tmp_path / "cal"
+    shutil.copytree(out, d)
+    doc = mutate(json.loads((d / "calibration.json").read_text()))
+    (d / "calibration.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError) as info:
+        load_calibration(d)
+    msg = str(info.value)
+    assert str(d / "calibration.json") in msg
+    for n in needles:
+        assert n in msg, msg
+
+
+def test_load_calibration_missing_and_broken_files(written, tmp_path):
+    import shutil
+
+    from robacc.calibration import load_calibration
+    from robacc.errors import ModelFileError
+
+    _, out = written
+    with pytest.raises(ModelFileError, match="no such directory"):
+        load_calibration(tmp_path / "nowhere")
+    for name in ("model.toml", "calibration.json"):
+        d = tmp_path / f"without-{name}"
+        shutil.copytree(out, d)
+        (d / name).unlink()
+        with pytest.raises(ModelFileError, match=re.escape(f"{name}: missing file")):
+            load_calibration(d)
+    d = tmp_path / "broken"
+    shutil.copytree(out, d)
+    (d / "calibration.json").write_text('{"predictor": ')
+    with pytest.raises(ModelFileError, match=re.escape("calibration.json: not valid JSON")):
+        load_calibration(d)
+    (d / "calibration.json").write_text("[]")
+    with pytest.raises(ModelFileError, match="expected a JSON object"):
+        load_calibration(d)
+    shutil.copy(out / "calibration.json", d / "calibration.json")
+    (d / "model.toml").write_text((out / "model.toml").read_text().replace("[[joints]]", "", 1))
+    with pytest.raises(ModelFileError, match=re.escape("model.toml")):
+        load_calibration(d)

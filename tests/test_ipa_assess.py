@@ -83,6 +83,38 @@ def test_characteristics_per_cube_pose(ur10, rng):
     assert all(d["RD_mm"] is None and d["RD_reason"] for d in dist[4:])
 
 
+def test_characteristics_with_a_calibrated_predictor(ur10, rng):
+    """Shots made by a compliant, tilting robot: its calibrated predictor explains them to the
+    noise, the geometry alone does not; only the registration method takes a predictor."""
+    from robacc.calibration import Predictor, joint_terms
+    from robacc.errors import EstimationError
+
+    model, s = _synthetic_series(ur10, rng)
+    pred = Predictor(
+        model=model,
+        nominal=model,
+        terms=joint_terms(compliance=True),
+        coefficients=np.array([2e-6, 3e-6]),  # rad/(N m)
+        base_tilt=np.array([2e-5, 3e-5]),  # rad/(N m)
+        source="cal",
+    )
+    s.p_tracker = pred.predict_base(s.q) - [1.0, 2.0, 0.5] + rng.normal(scale=2e-5, size=(38, 3))
+    s.R_tracker = pred.predict_pose(s.q)[:, :3, :3] @ matrix_from_rotvec([0.3, -0.2, 1.0])
+    doc = assess_cube_series(model, s, predictor=pred)
+    plain = assess_cube_series(model, s)
+    assert doc["registration"]["rms_residual_mm"] < 0.05  # 20 um noise, averaged over cycles
+    assert plain["registration"]["rms_residual_mm"] > 0.3
+    assert doc["calibration"]["terms"] == ["c2", "c3", "tilt_x", "tilt_y"]
+    assert "calibrated predictor" in doc["registration"]["kind"] and plain["calibration"] is None
+    cmd = np.array([p["commanded_mm"] for p in doc["points"][:9]]) * 1e-3
+    np.testing.assert_allclose(cmd, pred.predict_base(s.q[:9]), rtol=0, atol=1e-12)
+    # orientations from the predictor's tilted, deflected tool frame: AP_a/b/c at the noise level
+    assert max(abs(p["AP_a_deg"]) for p in doc["points"]) < 0.01
+    assert max(abs(p["AP_a_deg"]) for p in plain["points"]) > 0.02
+    with pytest.raises(EstimationError, match="'registration' with a calibrated predictor"):
+        assess_cube_series(model, s, predictor=pred, method="joint")
+
+
 def test_probe_model_moves_the_tcp(ur10):
     q = np.zeros(6)
     d = fk(probe_model(ur10), q)[:3, 3] - fk(ur10, q)[:3, 3]

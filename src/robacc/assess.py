@@ -12,7 +12,7 @@ import argparse
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,7 +21,14 @@ from robacc.datasets import Measurements, PoseSet
 from robacc.errors import DataFileError, EstimationError, RobaccError
 from robacc.model import RobotModel
 
+if TYPE_CHECKING:
+    from robacc.calibration import Predictor
+
 FloatArray = NDArray[np.float64]
+
+CALIBRATED_METHODS = ("registration",)
+"""Methods that take a calibrated predictor (``assess --calibration DIR``): with the calibration
+done, only the base registration of the assessed campaign is estimated."""
 
 
 def assess(
@@ -34,13 +41,14 @@ def assess(
     poses_source: str = "<poses>",
     fiducials: Mapping[str, ArrayLike] | None = None,
     plane_z: float = 0.0,
+    predictor: Predictor | None = None,
 ) -> dict[str, Any]:
     """Assess positioning accuracy; returns the ``report.json`` document (mm/deg in the keys).
 
     Parameters
     ----------
     model : RobotModel
-        The nominal model (the controller's).
+        The nominal model (the controller's); with ``predictor``, its calibrated model.
     poses : PoseSet
         Commanded poses with joint values (base frame).
     meas : Measurements
@@ -53,6 +61,12 @@ def assess(
         (:func:`robacc.base_reference.read_fiducials`).
     plane_z : float
         Height [m] in the base frame of the mounting plane, whose shots are named ``BP_*``.
+    predictor : Predictor, optional
+        A calibrated predictor (:func:`robacc.calibration.load_calibration`): it replaces the
+        model's kinematics for the commanded positions, i.e. where a controller compensating with
+        this calibration expects the tool, and the base is its rigid best fit (method
+        ``registration`` only, :data:`CALIBRATED_METHODS`; no base reference). The report's
+        ``calibration`` section names the predictor and its terms.
 
     Shots of mounting-plane points and fiducials (:mod:`robacc.base_reference`) are taken out of
     ``meas`` and, with the methods ``joint``, ``registration`` and ``full``, enter the estimation
@@ -62,6 +76,11 @@ def assess(
     from robacc.io import link_measurements
     from robacc.iso9283 import characteristics_table
 
+    if predictor is not None and method not in CALIBRATED_METHODS:
+        raise EstimationError(
+            f"Expected method {' or '.join(map(repr, CALIBRATED_METHODS))} with a calibrated "
+            f"predictor (--calibration), got {method!r}"
+        )
     if poses.q is None:
         raise DataFileError(
             f"expected joint columns q1_deg..q{model.n_joints}_deg", path=poses_source
@@ -69,7 +88,9 @@ def assess(
     reference, meas = split_base_reference(meas, fiducials=fiducials, plane_z=plane_z)
     link_measurements(poses, meas, poses_source=poses_source)
     notes: list[str] = []
-    uses_reference = reference is not None and method in ("joint", "registration", "full")
+    uses_reference = (
+        reference is not None and method in ("joint", "registration", "full") and predictor is None
+    )
     plane_only = None if reference is None else reference.known[:, 2] & ~reference.known[:, 0]
     if method == "cpa" and reference is not None:
         assert plane_only is not None
@@ -79,7 +100,12 @@ def assess(
                 f"{reference.n_fiducials} fiducials measured but not used: CPA takes only "
                 "mounting-plane points (BP_*), for the origin's height"
             )
-    if reference is not None and not uses_reference:
+    if reference is not None and predictor is not None:
+        notes.append(
+            f"{reference.describe()} measured but not used: with the calibrated predictor the "
+            "base is the rigid best fit of the poses alone"
+        )
+    elif reference is not None and not uses_reference:
         notes.append(
             f"{reference.describe()} measured but not used: method {method!r} does not take a "
             "base reference (joint, registration, full and, with mounting-plane points, cpa do)"
@@ -101,14 +127,42 @@ def assess(
     X_M = meas.mean_positions(names)
     from robacc.kinematics import tcp_position
 
-    X_n = tcp_position(model, q)
+    X_n = tcp_position(model, q) if predictor is None else predictor.predict_base(q)
     identified: dict[str, float] = {}
     ident: dict[str, Any] = {}
     base_ref_doc: dict[str, Any] | None = None
     if missing:
         notes.append(f"poses without measurements (not assessed): {', '.join(missing)}")
 
-    if method in ("joint", "registration", "full"):
+    if predictor is not None:
+        from robacc.frames import invert_transform
+        from robacc.registration import fit_rigid_transform
+
+        try:
+            fit = fit_rigid_transform(p_from=X_n, p_to=X_M)  # T_tracker_base, exact (Kabsch)
+        except EstimationError as exc:
+            raise EstimationError(f"{meas.source or '<measurements>'}: {exc}") from None
+        T_base_tracker = invert_transform(fit.T)
+        rms = fit.rms
+        resid_base = fit.residuals @ T_base_tracker[:3, :3].T  # measured minus model, base frame
+        ident = {
+            "condition_number": None,
+            "unidentifiable": [],
+            "reasons": {},
+            "note": "the calibrated predictor is used as it is: only the base is estimated",
+        }
+        success = True
+        message = f"calibrated predictor from {predictor.source or '<memory>'}"
+        registration_kind = (
+            f"rigid SE(3) best fit of the calibrated predictor ({predictor.describe()}; "
+            "no parameters re-estimated)"
+        )
+        notes.append(
+            f"calibrated predictor ({predictor.describe()}) from {predictor.source or '<memory>'}: "
+            "the commanded positions are the predictor's at the commanded joints, where a "
+            "controller compensating with this calibration expects the tool"
+        )
+    elif method in ("joint", "registration", "full"):
         from robacc.identification import dh_parameter_names, estimate
 
         params = {"joint": None, "registration": [], "full": dh_parameter_names(model)}[method]
@@ -264,10 +318,14 @@ def assess(
         attained.append(pts @ T_base_tracker[:3, :3].T + T_base_tracker[:3, 3])
     R_att, R_cmd = None, None
     if meas.R_tracker is not None and method != "paper":
-        R_att, R_cmd = _orientations(model, q, names, meas, T_base_tracker[:3, :3])
+        from robacc.kinematics import fk
+
+        R_tool = fk(model, q) if predictor is None else predictor.predict_pose(q)
+        R_att, R_cmd = _orientations(R_tool[:, :3, :3], names, meas, T_base_tracker[:3, :3])
         notes.append(
             "orientation AP/RP: the probe's fixed rotation on the tool is taken as the rotation mean "
-            "of all shots against the nominal tool orientation, so AP_a/b/c depend on the "
+            f"of all shots against the {'nominal' if predictor is None else 'calibrated'} tool "
+            "orientation, so AP_a/b/c depend on the "
             "registration too (RP_a/b/c do not)"
         )
     table = characteristics_table(
@@ -289,6 +347,7 @@ def assess(
         f"({registration_kind}); RP does not."
     )
     T_tracker_base = np.linalg.inv(T_base_tracker)
+    calibration = None if predictor is None else predictor.to_report_dict()
     return {
         "robot": model.name,
         "method": method,
@@ -300,6 +359,7 @@ def assess(
             "T_base_tracker": T_base_tracker.tolist(),
             "rms_residual_mm": float(rms * 1e3),
         },
+        "calibration": calibration,
         "identified": identified,
         "identifiability": ident,
         "base_reference": base_ref_doc,
@@ -322,22 +382,20 @@ def _unit_value(name: str, value: float) -> float:
 
 
 def _orientations(
-    model: RobotModel,
-    q: FloatArray,
+    R_tool: FloatArray,
     names: list[str],
     meas: Measurements,
     R_base_tracker: FloatArray,
 ) -> tuple[list[FloatArray], FloatArray]:
     """Attained probe orientations per pose (base frame) and the commanded ones.
 
-    The probe sits on the tool with an unknown fixed rotation ``R_tool_probe``; it is estimated as the
-    rotation-group mean of ``R_base_tool(q)^T R_base_probe`` over every shot.
+    ``R_tool (n, 3, 3)`` is the modelled tool orientation ``R_base_tool`` of each pose in
+    ``names``. The probe sits on the tool with an unknown fixed rotation ``R_tool_probe``; it is
+    estimated as the rotation-group mean of ``R_base_tool(q)^T R_base_probe`` over every shot.
     """
     from robacc.iso9283 import mean_rotation
-    from robacc.kinematics import fk
 
     assert meas.R_tracker is not None
-    R_tool = fk(model, q)[:, :3, :3]
     attained = [R_base_tracker @ meas.R_tracker[meas.select(p)] for p in names]
     rel = np.concatenate(
         [np.swapaxes(R_tool[i], -1, -2) @ a for i, a in enumerate(attained)], axis=0
@@ -355,6 +413,12 @@ def report_markdown(doc: dict[str, Any]) -> str:
         f"RMS residual {doc['registration']['rms_residual_mm']:.4f} mm.",
         "",
     ]
+    cal = doc.get("calibration")
+    if cal:
+        lines[-1:-1] = [
+            "",
+            f"Predictor: calibrated ({cal['predictor']}), from `{cal['source']}`.",
+        ]
     rot = any("AP_a_deg" in p for p in doc["points"])
     head = "| point | cycles | positioning error [mm] | AP [mm] | AP_x | AP_y | AP_z | RP [mm] |"
     rule = "|---|---:|---:|---:|---:|---:|---:|---:|"
@@ -415,13 +479,61 @@ def report_markdown(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _calibrated(args: argparse.Namespace) -> Predictor:
+    """The predictor of ``--calibration DIR``, after checking the options that go with it.
+
+    ``--method`` must be one of :data:`CALIBRATED_METHODS` (``registration``, the default with
+    ``--calibration``); ``--fiducials`` is refused (the base is the poses' rigid best fit). The
+    robot comes from ``DIR/model.toml``: ``--robot`` may be left out; given, it must be that same
+    file or a model of the same name and number of joints (e.g. the built-in model the calibration
+    started from), and is only checked, never used.
+    """
+    from robacc.calibration import load_calibration
+    from robacc.model import load_model
+
+    method = args.method if getattr(args, "method_given", True) else "registration"
+    if method not in CALIBRATED_METHODS:
+        raise RobaccError(
+            f"--calibration supports --method {' or '.join(CALIBRATED_METHODS)} only (the "
+            f"calibrated predictor is assessed with a rigid base fit), got --method {method}"
+        )
+    args.method = method
+    if getattr(args, "fiducials", None):
+        raise RobaccError(
+            "--fiducials is not used with --calibration (the base is the rigid best fit of the "
+            "calibrated predictor to the poses)"
+        )
+    predictor = load_calibration(args.calibration)
+    robot = getattr(args, "robot", None)
+    if robot:
+        toml = Path(args.calibration) / "model.toml"
+        same_file = Path(robot).is_file() and Path(robot).resolve() == toml.resolve()
+        if not same_file:
+            other = load_model(robot)
+            cal = predictor.model
+            if other.name != cal.name or other.n_joints != cal.n_joints:
+                raise RobaccError(
+                    f"--robot {robot} ({other.name!r}, {other.n_joints} joints) does not match "
+                    f"{toml} ({cal.name!r}, {cal.n_joints} joints): leave --robot out, "
+                    "--calibration brings the robot"
+                )
+    return predictor
+
+
 def run_assess(args: argparse.Namespace, say: Callable[[str], None]) -> int:
     """The CLI command."""
     from robacc.atomic import check_output_dir, write_text_atomic
     from robacc.io import read_measurements, read_poses
     from robacc.model import load_model
 
-    model = load_model(args.robot)
+    predictor = None
+    if getattr(args, "calibration", None):
+        predictor = _calibrated(args)
+        model = predictor.model
+    elif not getattr(args, "robot", None):
+        raise RobaccError("expected --robot R (a built-in name or model file) or --calibration DIR")
+    else:
+        model = load_model(args.robot)
     out = Path(args.output)
     if getattr(args, "ipa", None):
         from robacc.io import ipa_series_dir, read_ipa_series
@@ -429,11 +541,11 @@ def run_assess(args: argparse.Namespace, say: Callable[[str], None]) -> int:
 
         series = read_ipa_series(ipa_series_dir(args.ipa, args.series))
         check_output_dir(out)
-        if args.robot == "ur10":
+        if args.robot == "ur10" and predictor is None:
             # the built-in tool row is the planning TCP; the tracker sees the T-Mac probe
             model = probe_model(model)
         method = "registration" if args.method == "joint" and not args.method_given else args.method
-        doc = assess_cube_series(model, series, method=method)
+        doc = assess_cube_series(model, series, method=method, predictor=predictor)
     else:
         if not (args.poses and args.measurements):
             raise RobaccError("expected --poses and --measurements (or --ipa DIR --series X)")
@@ -454,6 +566,7 @@ def run_assess(args: argparse.Namespace, say: Callable[[str], None]) -> int:
             poses_source=str(args.poses),
             fiducials=fiducials,
             plane_z=float(getattr(args, "plane_z_mm", 0.0)) * 1e-3,
+            predictor=predictor,
         )
     write_text_atomic(out / "report.json", json.dumps(doc, indent=2) + "\n")
     md = report_markdown(doc)

@@ -481,11 +481,9 @@ class Predictor:
     def to_report_dict(self) -> dict[str, Any]:
         """Summary for a report: the terms and their values, units in the keys."""
         names = list(self.terms.names)
-        values = dict(
-            zip(
-                names, [] if self.coefficients is None else self.coefficients.tolist(), strict=False
-            )
-        )
+        values: dict[str, float] = {}
+        if self.coefficients is not None:
+            values = dict(zip(names, self.coefficients.tolist(), strict=True))
         if self.base_tilt is not None:
             values.update({"tilt_x": float(self.base_tilt[0]), "tilt_y": float(self.base_tilt[1])})
         return {

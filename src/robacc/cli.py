@@ -242,7 +242,8 @@ def cmd_assess(args: argparse.Namespace) -> int:
 
     args.method_given = args.method is not None
     if args.method is None:
-        args.method = "joint"
+        # with --calibration only the base is fitted: registration is the one method there
+        args.method = "registration" if getattr(args, "calibration", None) else "joint"
     return run_assess(args, _say)
 
 
@@ -326,7 +327,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("assess", help="register, estimate and report positioning errors")
-    s.add_argument("--robot", required=True)
+    s.add_argument(
+        "--robot",
+        help="built-in model name or model file (TOML); optional with --calibration, which "
+        "brings its own (given, it must be DIR/model.toml or a model of the same name)",
+    )
+    s.add_argument(
+        "--calibration",
+        metavar="DIR",
+        help="assess with the full calibrated predictor of `robacc calibrate -o DIR` (model.toml "
+        "plus the joint terms and mounting tilt of calibration.json); --method registration only",
+    )
     s.add_argument("--poses", help="Poses CSV (commanded poses with joints)")
     s.add_argument("--measurements", help="Measurements CSV (tracker shots)")
     s.add_argument("--ipa", metavar="DIR", help="assess an IPA cube series instead (Series_D)")
@@ -335,7 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         choices=("paper", "joint", "registration", "cpa", "full"),
         default=None,
-        help="joint (default), registration (base only; default for --ipa) or paper",
+        help="joint (default), registration (base only; default for --ipa and --calibration) "
+        "or paper",
     )
     s.add_argument("--iterations", type=int, default=1000, help="for --method paper")
     s.add_argument(

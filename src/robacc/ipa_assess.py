@@ -8,12 +8,14 @@ block are counted and reported, never silently dropped.
 
 The tracked point is the T-Mac probe, not the planning TCP: the model's tool row must be the probe
 offset (a calibrated model from ``robacc calibrate`` has it; otherwise :data:`TMAC_PROBE_M` is used).
+With a calibrated predictor (``robacc assess --calibration DIR``), the commanded positions and the
+base fit use the full predictor (DH + probe + joint terms + mounting tilt) instead of the model.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +25,9 @@ from robacc.errors import DataFileError
 from robacc.frames import rotation_angle, rpy_from_matrix
 from robacc.kinematics import fk
 from robacc.model import RobotModel
+
+if TYPE_CHECKING:
+    from robacc.calibration import Predictor
 
 FloatArray = NDArray[np.float64]
 
@@ -104,11 +109,14 @@ def _cube(T_goal: FloatArray, index: int, starts: list[int]) -> CubeRun:
     return CubeRun(index=index, edge_mm=round(edge), cycles=cycles)
 
 
-def cube_dataset(model: RobotModel, series: object) -> tuple[PoseSet, Measurements, list[str]]:
+def cube_dataset(
+    model: RobotModel, series: object, *, predictor: Predictor | None = None
+) -> tuple[PoseSet, Measurements, list[str]]:
     """Commanded poses and shots of a cube series in robacc's in-memory form.
 
-    The commanded position of each pose is the nominal model's TCP (the probe) at the joints of its
-    first cycle; the shots are the tracker positions of every cycle.
+    The commanded position of each pose is the model's TCP (the probe) at the joints of its first
+    cycle, or the calibrated ``predictor``'s when given; the shots are the tracker positions of
+    every cycle.
     """
     T_goal = np.asarray(series.T_baselink_goal)  # type: ignore[attr-defined]
     q_all = np.asarray(series.q)  # type: ignore[attr-defined]
@@ -134,7 +142,7 @@ def cube_dataset(model: RobotModel, series: object) -> tuple[PoseSet, Measuremen
                 if R_all is not None:
                     rots.append(R_all[i])
     q = np.array(qs)
-    T = fk(model, q)
+    T = fk(model, q) if predictor is None else predictor.predict_pose(q)
     poses = PoseSet(points=tuple(names), p_base=T[:, :3, 3], rpy=rpy_from_matrix(T[:, :3, :3]), q=q)
     meas = Measurements(
         point=tuple(pts),
@@ -219,13 +227,22 @@ def cube_distances(
 
 
 def assess_cube_series(
-    model: RobotModel, series: object, *, method: str = "registration"
+    model: RobotModel,
+    series: object,
+    *,
+    method: str = "registration",
+    predictor: Predictor | None = None,
 ) -> dict[str, Any]:
-    """The report document (as :func:`robacc.assess.assess`) for a cube series, per cube pose."""
+    """The report document (as :func:`robacc.assess.assess`) for a cube series, per cube pose.
+
+    With a calibrated ``predictor`` (:func:`robacc.calibration.load_calibration`; ``model`` is
+    then its calibrated model), the commanded positions are the predictor's and the base is its
+    rigid best fit to the cycle-averaged shots (method ``registration`` only).
+    """
     from robacc.assess import assess
 
-    poses, meas, notes = cube_dataset(model, series)
-    doc = assess(model, poses, meas, method=method, poses_source=meas.source)
+    poses, meas, notes = cube_dataset(model, series, predictor=predictor)
+    doc = assess(model, poses, meas, method=method, poses_source=meas.source, predictor=predictor)
     doc["distances"] = cube_distances(
         poses, meas, np.asarray(doc["registration"]["T_base_tracker"], dtype=float)
     )
