@@ -163,12 +163,16 @@ def _flange_rotations(frame: tuple[FloatArray, ...]) -> FloatArray:
 
 
 def _rotation_columns(
-    frames: Sequence[tuple[FloatArray, ...]], convention: str, nj: int
+    frames: Sequence[tuple[FloatArray, ...]],
+    convention: str,
+    nj: int,
+    base_axes: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Angular Jacobian of the flange frame w.r.t. the DH deviations of joints 1..nj.
 
     Returns an array of shape ``(4 nj, 3, n)``: the base-frame rotation increment [rad/rad] per
     flat parameter (row-major ``theta, d, a, alpha``); zero for the lengths ``d`` and ``a``.
+    ``base_axes`` as in :func:`robacc.identification.param_columns_from_frames`.
     """
     n = frames[0][0].shape[1]
     out = np.zeros((4 * nj, 3, n))
@@ -176,6 +180,8 @@ def _rotation_columns(
         x, _, z, _ = frames[i]
         if i:
             px, _, pz, _ = frames[i - 1]
+        elif base_axes is not None:
+            px, pz = base_axes
         else:
             px = np.zeros((3, n))
             px[0] = 1.0
@@ -756,6 +762,7 @@ def calibrate(
         res: list[FloatArray],
         frames_all: list[Any],
         preds: list[FloatArray],
+        c_now: FloatArray,
         want_factor: bool = False,
     ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """Normal matrix ``J^T J``, gradient ``J^T r`` and, if asked, a square factor ``F`` with
@@ -770,7 +777,14 @@ def calibrate(
             # base-frame columns of the shared parameters: DH, probe (flange axes), compliance
             Bc = np.empty((n_shared, 3, n))
             Bc[n_shared - n_rot :] = 0.0  # the probe rotation does not move the probe point
-            Bc[: 4 * nj] = param_columns_from_frames(frames, model.convention, dh_flat)
+            axes0 = None
+            if n_tilt:
+                # the tilt turns the chain's start frame too: row 1's axes are the tilted ones
+                phi = np.zeros((n, 3))
+                phi[:, :2] = moments[s] * c_now[nc:]
+                R0 = matrix_from_rotvec(phi)
+                axes0 = (np.ascontiguousarray(R0[:, :, 0].T), np.ascontiguousarray(R0[:, :, 2].T))
+            Bc[: 4 * nj] = param_columns_from_frames(frames, model.convention, dh_flat, axes0)
             fx, fy, fz, _ = frames[nj - 1]
             Bc[4 * nj], Bc[4 * nj + 1], Bc[4 * nj + 2] = fx, fy, fz
             for col, k in enumerate(theta_cols):
@@ -798,7 +812,7 @@ def calibrate(
                 # rotation (R_flange_probe <- exp(w) R_flange_probe) about the flange axes
                 for k in range(3):
                     Jl[k, 3:] = L * R[k][:, None]
-                Ja = L * _rotation_columns(frames, model.convention, nj)
+                Ja = L * _rotation_columns(frames, model.convention, nj, axes0)
                 Jl[6 : 6 + 4 * nj, 3:] = Ja
                 for col, k in enumerate(theta_cols):
                     Jl[6 + 4 * nj + 3 + col, 3:] = Ja[k] * tau[:, col]
@@ -822,7 +836,7 @@ def calibrate(
 
     def factor_at(state: State) -> FloatArray:
         _, res, frames_all, preds = forward(state)
-        F = normal(state[3], res, frames_all, preds, want_factor=True)[2]
+        F = normal(state[3], res, frames_all, preds, state[2], want_factor=True)[2]
         assert F is not None
         return F
 
@@ -863,7 +877,7 @@ def calibrate(
         probe[fixed[i_probe:i_c]] = probe0_arr[fixed[i_probe:i_c]]
         c[fixed[i_c:i_rot]] = 0.0
         cost, res, frames_all, preds = forward((delta, probe, c, bases, Rfp))
-        A, g, _ = normal(bases, res, frames_all, preds)
+        A, g, _ = normal(bases, res, frames_all, preds, c)
         lam = 1e-3
         for _it in range(1, max_iter + 1):
             it_total += 1
@@ -904,7 +918,7 @@ def calibrate(
             delta, probe, c, bases, Rfp = trial
             cost, res, frames_all, preds = cost_new, res_new, frames_new, preds_new
             lam = max(lam / 10.0, 1e-9)
-            A, g, _ = normal(bases, res, frames_all, preds)
+            A, g, _ = normal(bases, res, frames_all, preds, c)
             if rel < tol or cost < 1e-24:
                 success = True
                 message = "relative cost decrease below tolerance"

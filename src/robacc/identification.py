@@ -84,6 +84,7 @@ def param_columns_from_frames(
     frames: Sequence[tuple[FloatArray, FloatArray, FloatArray, FloatArray]],
     convention: str,
     index: Sequence[int],
+    base_axes: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Selected columns of the DH-parameter position Jacobian from the chain's frames.
 
@@ -98,6 +99,10 @@ def param_columns_from_frames(
     convention : {"dh", "mdh"}
     index : sequence of int
         Flat indices into the DH table ``rows.ravel()`` (row-major ``theta, d, a, alpha``).
+    base_axes : (x0, z0), each ndarray of shape (3, N), optional
+        The x and z axes of the frame the chain starts from, when it is not the base frame
+        itself (a chain turned about the base origin, as by a compliant mounting); default
+        the base axes.
 
     Returns
     -------
@@ -107,10 +112,13 @@ def param_columns_from_frames(
     p = frames[-1][3]
     n = p.shape[1]
     J = np.empty((len(index), 3, n))
-    ez = np.zeros((3, n))
-    ez[2] = 1.0
-    ex = np.zeros((3, n))
-    ex[0] = 1.0
+    if base_axes is None:
+        ez = np.zeros((3, n))
+        ez[2] = 1.0
+        ex = np.zeros((3, n))
+        ex[0] = 1.0
+    else:
+        ex, ez = base_axes
     origin = np.zeros((3, n))
     for c, flat in enumerate(index):
         i, kind = divmod(int(flat), 4)
