@@ -366,3 +366,46 @@ def test_poses_may_not_use_the_plane_prefix(tmp_path):
     )
     with pytest.raises(DataFileError, match=r"row 3.*reserved"):
         read_poses(f)
+
+
+def test_registration_takes_the_plane_as_a_constraint(tmp_path):
+    """Registration only, noise-free: the nominal model cannot absorb the DH errors, so the plane
+    must define the base's height and tilt rather than be outvoted by the 9 poses (review: with
+    weight 1 it was left 0.6-0.8 mm off the plate)."""
+    robot = "kuka-kr6-r900-sixx"
+    poses, meas = tmp_path / "p.csv", tmp_path / "m.csv"
+    assert _run("plan", "--robot", robot, "--points", 9, "-o", poses).returncode == 0
+    p = _run(
+        "simulate",
+        "--robot",
+        robot,
+        "--poses",
+        poses,
+        "--noise",
+        "none",
+        "--base-plane",
+        12,
+        "-o",
+        meas,
+    )
+    assert p.returncode == 0, p.stderr
+    out = tmp_path / "out"
+    p = _run(
+        "assess",
+        "--robot",
+        robot,
+        "--poses",
+        poses,
+        "--measurements",
+        meas,
+        "--method",
+        "registration",
+        "--no-html",
+        "-o",
+        out,
+    )
+    assert p.returncode == 0, p.stderr
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["base_reference"]["rms_residual_mm"] < 5e-3  # measured 0.0011 mm (was 0.77)
+    assert doc["registration"]["rms_residual_mm"] > 0.5  # the model error, left to the poses
+    assert any("near-constraint" in n for n in doc["notes"])

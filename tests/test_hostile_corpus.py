@@ -1011,6 +1011,27 @@ def _cases() -> list[Case]:
     )
     add(
         Case(
+            "fiducials-named-like-a-pose",
+            assess_fiducials(fid_head + "P1,1,2,3\n"),
+            (M, "'P1' is both a commanded pose", "fiducial"),
+        )
+    )
+    add(
+        Case(
+            "measurements-only-plane-shots",
+            assess_with(meas=lambda i: with_plane_shots(keep_points(i.meas9, set()))),
+            (M, "no shot of a commanded pose", "mounting-plane"),
+        )
+    )
+    add(
+        Case(
+            "plane-height-not-finite",
+            assess_with(meas=lambda i: with_plane_shots(i.meas9), extra=("--plane-z-mm", "nan")),
+            ("mounting plane", "nan"),
+        )
+    )
+    add(
+        Case(
             "poses-reserved-plane-name",
             simulate_with(poses=lambda i: set_cell(i.poses9, 3, "point", "BP_01")),
             (P, "row 3", "reserved"),

@@ -9,6 +9,7 @@ estimated base frame, compute the ISO 9283 pose characteristics, and write ``rep
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from robacc.base_reference import PLANE_PREFIX
 from robacc.datasets import Measurements, PoseSet
 from robacc.errors import DataFileError, EstimationError, RobaccError
 from robacc.model import RobotModel
@@ -25,6 +27,10 @@ if TYPE_CHECKING:
     from robacc.calibration import Predictor
 
 FloatArray = NDArray[np.float64]
+
+REFERENCE_CONSTRAINT_WEIGHT = 1e4
+"""Weight of a base-reference point (against 1 per pose) with the methods ``joint`` and
+``registration``, whose models cannot absorb dd1 and the other errors the reference reveals."""
 
 CALIBRATED_METHODS = ("registration",)
 """Methods that take a calibrated predictor (``assess --calibration DIR``): with the calibration
@@ -85,30 +91,59 @@ def assess(
         raise DataFileError(
             f"expected joint columns q1_deg..q{model.n_joints}_deg", path=poses_source
         )
+    if not np.isfinite(plane_z):
+        raise EstimationError(f"Expected a finite height of the mounting plane, got {plane_z}")
     reference, meas = split_base_reference(meas, fiducials=fiducials, plane_z=plane_z)
+    if reference is not None:
+        clash = [p for p in reference.points if p in set(poses.points)]
+        if clash:
+            what = "a mounting-plane point" if clash[0].startswith(PLANE_PREFIX) else "a fiducial"
+            raise DataFileError(
+                f"point {clash[0]!r} is both a commanded pose (in {poses_source}) and {what}: "
+                "rename one of them",
+                path=meas.source,
+                column="point",
+            )
+        if len(meas) == 0:
+            raise DataFileError(
+                f"no shot of a commanded pose, only {reference.describe()}", path=meas.source
+            )
     link_measurements(poses, meas, poses_source=poses_source)
     notes: list[str] = []
-    uses_reference = (
-        reference is not None and method in ("joint", "registration", "full") and predictor is None
-    )
-    plane_only = None if reference is None else reference.known[:, 2] & ~reference.known[:, 0]
-    if method == "cpa" and reference is not None:
-        assert plane_only is not None
-        uses_reference = bool(plane_only.any())
+    plane_only = None if reference is None else reference.plane_mask
+    if reference is None:
+        uses_reference = False
+    elif predictor is not None:
+        uses_reference = False
+        notes.append(
+            f"{reference.describe()} measured but not used: with the calibrated predictor the "
+            "base is the rigid best fit of the poses alone"
+        )
+    elif method in ("joint", "registration", "full"):
+        uses_reference = True
+    elif method == "cpa" and reference.n_plane:
+        uses_reference = True
         if reference.n_fiducials:
             notes.append(
                 f"{reference.n_fiducials} fiducials measured but not used: CPA takes only "
                 "mounting-plane points (BP_*), for the origin's height"
             )
-    if reference is not None and predictor is not None:
+    else:
+        uses_reference = False
         notes.append(
-            f"{reference.describe()} measured but not used: with the calibrated predictor the "
-            "base is the rigid best fit of the poses alone"
+            f"{reference.describe()} measured but not used: method {method!r} does not take "
+            "this base reference (joint, registration and full take any; cpa mounting-plane "
+            "points)"
         )
-    elif reference is not None and not uses_reference:
+    if uses_reference and method in ("joint", "registration"):
+        assert reference is not None
+        # A model that cannot absorb what the reference reveals (dd1 and more) would let the
+        # poses outvote it and tilt the base away from the measured plate: here the reference
+        # defines the base (a near-constraint); with full, it is one more measurement.
+        reference = dataclasses.replace(reference, weights=REFERENCE_CONSTRAINT_WEIGHT)
         notes.append(
-            f"{reference.describe()} measured but not used: method {method!r} does not take a "
-            "base reference (joint, registration, full and, with mounting-plane points, cpa do)"
+            f"base reference as a near-constraint (weight {REFERENCE_CONSTRAINT_WEIGHT:g} per "
+            f"point against 1 per pose): method {method!r} cannot absorb the errors it reveals"
         )
     cpa: dict[str, Any] | None = None
     if method == "cpa":
@@ -268,8 +303,7 @@ def assess(
         if with_plane:
             assert reference is not None and plane_only is not None
             plane_names = [n for n, m in zip(reference.points, plane_only, strict=True) if m]
-            z = reference.p_tracker[plane_only] @ T_base_tracker[2, :3] + T_base_tracker[2, 3]
-            dz = plane_z - z
+            dz = reference.residuals_3d(T_base_tracker)[plane_only, 2]
             base_ref_doc = {
                 "kind": f"{len(plane_names)} mounting-plane points",
                 "points": plane_names,
@@ -457,8 +491,13 @@ def report_markdown(doc: dict[str, Any]) -> str:
                 f"| {d['AD_mm']:.4f} | {rd} |"
             )
     lines += ["", "## Identified parameters", ""]
-    for k, v in doc["identified"].items():
-        lines.append(f"- `{k}` = {v:.6g}")
+    ident_values = doc["identified"]
+    for k, v in ident_values.items():
+        name, _, unit = k.rpartition("_")
+        if name.endswith("_std"):
+            continue
+        std = ident_values.get(f"{name}_std_{unit}") if name else None
+        lines.append(f"- `{k}` = {v:.6g}" + ("" if std is None else f" ± {std:.3g}"))
     ident = doc["identifiability"]
     if ident.get("unidentifiable"):
         lines += ["", "## Not identifiable from these poses (fixed)", ""]
@@ -472,8 +511,14 @@ def report_markdown(doc: dict[str, Any]) -> str:
             "",
             "## Base reference",
             "",
-            f"{ref['kind']} (mounting plane at z = {ref['plane_z_mm']:.3f} mm), RMS residual "
-            f"{ref['rms_residual_mm']:.4f} mm (known minus measured, base frame).",
+            f"{ref['kind']}"
+            + (
+                f" (mounting plane at z = {ref['plane_z_mm']:.3f} mm)"
+                if "mounting-plane" in ref["kind"]
+                else ""
+            )
+            + f", RMS residual {ref['rms_residual_mm']:.4f} mm per known coordinate (known minus "
+            "measured, base frame).",
         ]
     lines += ["", "## Notes", ""] + [f"- {n}" for n in doc["notes"]]
     return "\n".join(lines) + "\n"

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robacc.errors import EstimationError
+from robacc.errors import EstimationError, RobaccError
 from robacc.frames import matrix_from_rotvec, nearest_rotation, rotvec_from_matrix
 from robacc.identification import _cross_into, param_columns_from_frames
 from robacc.kinematics import chain_columns
@@ -1406,7 +1406,7 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     scale = getattr(args, "orientation_scale", None)
     scale = 0.0 if scale is None else float(scale)
     if not (math.isfinite(scale) and scale >= 0):
-        raise DataFileError(f"expected --orientation-scale >= 0 [m/rad], got {scale!r}")
+        raise RobaccError(f"expected --orientation-scale >= 0 [m/rad], got {scale!r}")
     rotations = {k: series[k].R_tracker for k in train_l} if scale > 0 else None
     compliance = bool(args.compliance)
     result = calibrate(

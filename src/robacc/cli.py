@@ -176,6 +176,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         noise = sim.LaserTrackerNoise()
     else:
         noise = None
+    if args.base_plane < 0:
+        raise RobaccError(f"expected --base-plane N >= 0, got {args.base_plane}")
     rng = np.random.default_rng(args.seed)
     meas, truth = sim.simulate_campaign(
         p_actual_base=p_actual,
@@ -186,19 +188,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         point_names=poses.points,
     )
     extra = ""
-    if args.base_plane < 0:
-        raise RobaccError(f"expected --base-plane N >= 0, got {args.base_plane}")
     if args.base_plane:
-        from robacc.base_reference import mounting_plane_points, plane_point_names
+        from robacc.base_reference import simulate_plane_shots
 
         # after the poses' draws, so that the poses' shots do not depend on --base-plane
-        plane, _ = sim.simulate_campaign(
-            p_actual_base=mounting_plane_points(args.base_plane),
-            T_base_tracker=T,
-            noise=noise,
-            cycles=args.cycles,
-            rng=rng,
-            point_names=plane_point_names(args.base_plane),
+        plane, _ = simulate_plane_shots(
+            args.base_plane, T_base_tracker=T, noise=noise, cycles=args.cycles, rng=rng
         )
         meas = Measurements(
             point=meas.point + plane.point,
