@@ -1,0 +1,196 @@
+"""Calibration data of one's own: ``robacc calibrate --data FILE [--data FILE ...]``.
+
+Each file is one tracker set-up (its own base frame) and is a Measurements CSV (DESIGN.md) whose
+rows carry the joint readings ``q1_deg .. qN_deg`` logged with each shot: every row is one
+joint/measurement pair. ``rx_deg, ry_deg, rz_deg`` (a 6-DoF probe) are read too and used when
+orientations are asked for. The series is named after the file's stem (``setup_a.csv`` ->
+``setup_a``).
+
+Train and test: with several files, ``--test`` names the held-out set-ups and ``--train`` (default:
+all others) the training ones. With a single file and no ``--test``, every ``HOLD_OUT_EVERY``-th
+pose (by point name, in order of first appearance; all shots of a pose together) is held out as
+``<stem>:test`` and the rest trained on as ``<stem>:train``; like any test set, it gets a base of
+its own, re-fitted with the calibrated model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from robacc.errors import DataFileError, RobaccError
+from robacc.io.measurements import read_measurements
+
+FloatArray = NDArray[np.float64]
+
+HOLD_OUT_EVERY = 5
+"""With one file and no ``--test``: every 5th pose is held out (20 %)."""
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationSeries:
+    """Joint/measurement pairs of one tracker set-up.
+
+    Attributes
+    ----------
+    name : str
+    q : ndarray, shape (n, n_joints)
+        Joint readings [rad].
+    p_tracker : ndarray, shape (n, 3)
+        Measured probe positions [m], instrument frame.
+    R_tracker : ndarray, shape (n, 3, 3) or None
+        Measured probe orientations, instrument frame.
+    source : str
+        The file.
+    """
+
+    name: str
+    q: FloatArray
+    p_tracker: FloatArray
+    R_tracker: FloatArray | None
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+
+def read_calibration_data(
+    paths: Sequence[str | Path], *, n_joints: int, limits: ArrayLike | None = None
+) -> dict[str, CalibrationSeries]:
+    """Read one :class:`CalibrationSeries` per file, keyed by the file stem.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+    n_joints : int
+        Joint columns expected (``q1_deg .. q{n_joints}_deg``).
+    limits : array_like, shape (n_joints, 2), optional
+        Joint limits [rad]; a reading outside them is an error (the robot cannot have been there).
+
+    Raises
+    ------
+    DataFileError
+        As :func:`robacc.io.read_measurements`, plus missing or miscounted joint columns, a
+        reading outside the joint limits, fewer than 3 rows, two files with the same stem.
+    """
+    out: dict[str, CalibrationSeries] = {}
+    where: dict[str, str] = {}
+    for path in paths:
+        name = Path(path).stem
+        if name in out:
+            raise DataFileError(
+                f"two calibration data files are named {name!r} (also {where[name]}): every "
+                "file is one set-up, named by its stem",
+                path=str(path),
+            )
+        m = read_measurements(path)
+        if m.q is None:
+            raise DataFileError(
+                f"expected joint columns q1_deg..q{n_joints}_deg (the joint readings of each shot) "
+                "in calibration data",
+                path=m.source,
+                row=1,
+            )
+        if m.q.shape[1] != n_joints:
+            raise DataFileError(
+                f"expected {n_joints} joint columns (q1_deg..q{n_joints}_deg), got {m.q.shape[1]}",
+                path=m.source,
+                row=1,
+            )
+        if limits is not None:
+            lim = np.asarray(limits, dtype=float)
+            bad = np.argwhere((m.q < lim[:, 0] - 1e-9) | (m.q > lim[:, 1] + 1e-9))
+            if bad.size:
+                i, j = (int(v) for v in bad[0])
+                raise DataFileError(
+                    f"joint {j + 1} = {np.degrees(m.q[i, j]):.3f} deg is outside its limits "
+                    f"[{np.degrees(lim[j, 0]):.1f}, {np.degrees(lim[j, 1]):.1f}] deg: the robot "
+                    "cannot have been there",
+                    path=m.source,
+                    row=None if m.rows is None else int(m.rows[i]),
+                    column=f"q{j + 1}_deg",
+                )
+        if len(m) < 3:
+            raise DataFileError(
+                f"expected at least 3 joint/measurement pairs, got {len(m)}", path=m.source
+            )
+        out[name] = CalibrationSeries(
+            name=name, q=m.q, p_tracker=m.p_tracker, R_tracker=m.R_tracker, source=m.source
+        )
+        where[name] = str(path)
+    return out
+
+
+def _names(text: str | None) -> list[str]:
+    return [t.strip() for t in (text or "").split(",") if t.strip()]
+
+
+def split_calibration_data(
+    series: dict[str, CalibrationSeries],
+    *,
+    train: str | None = None,
+    test: str | None = None,
+    every: int = HOLD_OUT_EVERY,
+) -> tuple[list[CalibrationSeries], list[CalibrationSeries]]:
+    """Training and test series from ``--train`` / ``--test`` (comma-separated file stems).
+
+    See the module docstring for the defaults. A set-up may not be in both.
+
+    Raises
+    ------
+    RobaccError
+        An unknown name, a set-up in both lists, no training or test set, or a single file too
+        small to hold out every ``every``-th pose.
+    """
+    names = list(series)
+    tr, te = _names(train), _names(test)
+    for n in tr + te:
+        if n not in series:
+            raise RobaccError(
+                f"unknown calibration set-up {n!r} (the --data files are {', '.join(names)})"
+            )
+    both = sorted(set(tr) & set(te))
+    if both:
+        raise RobaccError(f"set-up {both[0]!r} is in both --train and --test")
+    if te:
+        tr = tr or [n for n in names if n not in te]
+        if not tr:
+            raise RobaccError("expected at least one training set-up besides --test")
+        return [series[n] for n in tr], [series[n] for n in te]
+    if len(names) > 1:
+        raise RobaccError(f"expected --test naming the held-out set-up(s) among {', '.join(names)}")
+    only = series[names[0]]
+    return _hold_out(only, every)
+
+
+def _hold_out(
+    s: CalibrationSeries, every: int
+) -> tuple[list[CalibrationSeries], list[CalibrationSeries]]:
+    """Every ``every``-th pose of one set-up as the test set (poses = distinct joint readings)."""
+    # poses are told apart by their joint readings (rounded to 1e-9 rad): cycles of one pose share
+    # them, so a pose never ends up on both sides
+    keys = [tuple(np.round(row, 9)) for row in s.q]
+    order = list(dict.fromkeys(keys))
+    if len(order) < 2 * every:
+        raise RobaccError(
+            f"expected at least {2 * every} distinct poses in {s.source} to hold out every "
+            f"{every}th one (got {len(order)}); give a second --data file and --test instead"
+        )
+    held = {k for i, k in enumerate(order) if i % every == every - 1}
+    mask = np.array([k in held for k in keys], dtype=bool)
+
+    def part(sel: NDArray[np.bool_], tag: str) -> CalibrationSeries:
+        R = None if s.R_tracker is None else s.R_tracker[sel]
+        return CalibrationSeries(
+            name=f"{s.name}:{tag}",
+            q=s.q[sel],
+            p_tracker=s.p_tracker[sel],
+            R_tracker=R,
+            source=s.source,
+        )
+
+    return [part(~mask, "train")], [part(mask, "test")]
