@@ -1377,8 +1377,12 @@ def _letters(text: str) -> list[str]:
 
 
 def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
-    """``robacc calibrate --robot R --ipa DIR --train A,B,C --test D [--compliance]
-    [--no-base-tilt] [--harmonics J,...] [--orientation-scale M] -o OUTDIR``.
+    """``robacc calibrate --robot R (--data FILE ... | --ipa DIR) --train A,B,C --test D
+    [--compliance] [--no-base-tilt] [--harmonics J,...] [--orientation-scale M] -o OUTDIR``.
+
+    ``--data`` files are joint/measurement pairs of one's own, one file per tracker set-up
+    (:mod:`robacc.io.calibration_data`, which also explains the default train/test split);
+    ``--ipa`` reads the IPA data set's series by letter.
 
     ``--compliance`` estimates the gravity compliance of joints 2, 3 and the tilt of the mounting
     (``base_tilt`` of :func:`calibrate`) unless ``--no-base-tilt``. ``--orientation-scale`` [m/rad]
@@ -1386,20 +1390,40 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     :data:`ORIENTATION_SCALE` is the noise ratio).
     """
     from robacc.errors import DataFileError
-    from robacc.io.ipa import ipa_series_dir, read_ipa_series
     from robacc.model import load_model
 
     model = load_model(args.robot)
-    if not getattr(args, "ipa", None):
-        raise DataFileError("expected --ipa DIR (the IPA data set folder)")
-    train_l, test_l = _letters(args.train or ""), _letters(args.test or "")
-    if not train_l:
-        raise DataFileError("expected --train with at least one series letter, e.g. A,B,C")
-    series = {
-        k: read_ipa_series(ipa_series_dir(args.ipa, k)) for k in dict.fromkeys(train_l + test_l)
-    }
-    train = [(k, series[k].q, series[k].p_tracker) for k in train_l]
-    probe0 = series[train_l[0]].T_flange_probe_init[:3, 3]
+    data_files = getattr(args, "data", None) or []
+    if data_files and getattr(args, "ipa", None):
+        raise RobaccError("expected either --data FILE ... or --ipa DIR, not both")
+    series_q: dict[str, tuple[FloatArray, FloatArray, FloatArray | None]] = {}
+    if data_files:
+        from robacc.io.calibration_data import read_calibration_data, split_calibration_data
+        from robacc.kinematics import fk_tool
+
+        own = read_calibration_data(data_files, n_joints=model.n_joints, limits=model.joint_limits)
+        tr_s, te_s = split_calibration_data(own, train=args.train, test=args.test)
+        for c in (*tr_s, *te_s):
+            series_q[c.name] = (c.q, c.p_tracker, c.R_tracker)
+        train_l, test_l = [c.name for c in tr_s], [c.name for c in te_s]
+        # the model's tool row is the start of the probe (the tracked point on the flange)
+        probe0 = fk_tool(model)[:3, 3]
+    else:
+        from robacc.io.ipa import ipa_series_dir, read_ipa_series
+
+        if not getattr(args, "ipa", None):
+            raise DataFileError("expected --data FILE ... or --ipa DIR (the IPA data set folder)")
+        train_l, test_l = _letters(args.train or ""), _letters(args.test or "")
+        if not train_l:
+            raise DataFileError("expected --train with at least one series letter, e.g. A,B,C")
+        if not test_l:
+            raise DataFileError("expected --test with at least one series letter, e.g. D")
+        ipa = {
+            k: read_ipa_series(ipa_series_dir(args.ipa, k)) for k in dict.fromkeys(train_l + test_l)
+        }
+        series_q = {k: (v.q, v.p_tracker, v.R_tracker) for k, v in ipa.items()}
+        probe0 = ipa[train_l[0]].T_flange_probe_init[:3, 3]
+    train = [(k, series_q[k][0], series_q[k][1]) for k in train_l]
     harmonics = [int(j) for j in _letters(getattr(args, "harmonics", None) or "")]
     # T-Mac orientations only when asked (--orientation-scale M, e.g. 0.3): they make the wrist
     # identifiable, but on top of the base tilt they do not lower the held-out RMS on every fold
@@ -1407,7 +1431,15 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     scale = 0.0 if scale is None else float(scale)
     if not (math.isfinite(scale) and scale >= 0):
         raise RobaccError(f"expected --orientation-scale >= 0 [m/rad], got {scale!r}")
-    rotations = {k: series[k].R_tracker for k in train_l} if scale > 0 else None
+    rotations = None
+    if scale > 0:
+        missing = [k for k in train_l if series_q[k][2] is None]
+        if missing:
+            raise DataFileError(
+                f"--orientation-scale needs measured orientations (rx_deg, ry_deg, rz_deg), "
+                f"none in {missing[0]}"
+            )
+        rotations = {k: R for k in train_l if (R := series_q[k][2]) is not None}
     compliance = bool(args.compliance)
     result = calibrate(
         model,
@@ -1421,12 +1453,12 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
         # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
         base_tilt=compliance and bool(getattr(args, "base_tilt", True)),
     )
-    validation = {k: validate(result, (k, series[k].q, series[k].p_tracker)) for k in test_l}
+    validation = {k: validate(result, (k, series_q[k][0], series_q[k][1])) for k in test_l}
     model_only: dict[str, dict[str, Any]] = {}
     if result.compliance is not None or result.base_tilt is not None:
         # model.toml cannot carry joint terms: say what the file alone predicts on the test series
         geometric = nominal_result(result.model, result.probe)
-        model_only = {k: validate(geometric, (k, series[k].q, series[k].p_tracker)) for k in test_l}
+        model_only = {k: validate(geometric, (k, series_q[k][0], series_q[k][1])) for k in test_l}
     say(f"calibrated {model.name} on {','.join(train_l)}: {result.message}")
     say(f"dropped as redundant: {', '.join(result.dropped) or 'none'}")
     say(f"condition number {result.condition_number:.3g}")

@@ -364,9 +364,21 @@ def build_parser() -> argparse.ArgumentParser:
         "calibrate", help="identify DH parameters, probe and base; validate held out"
     )
     s.add_argument("--robot", required=True)
-    s.add_argument("--ipa", required=True, metavar="DIR", help="the IPA data set folder")
-    s.add_argument("--train", required=True, help="training series, e.g. A,B,C")
-    s.add_argument("--test", required=True, help="held-out series, e.g. D")
+    s.add_argument(
+        "--data",
+        action="append",
+        metavar="FILE",
+        help="Measurements CSV with joint columns, one per tracker set-up (repeatable)",
+    )
+    s.add_argument("--ipa", metavar="DIR", help="the IPA data set folder")
+    s.add_argument(
+        "--train",
+        help="training series: IPA letters (A,B,C) or --data file stems (default: the rest)",
+    )
+    s.add_argument(
+        "--test",
+        help="held-out series, e.g. D; with one --data file and no --test every 5th pose is held out",
+    )
     s.add_argument(
         "--compliance",
         action="store_true",
