@@ -135,28 +135,6 @@ _BASE_KEYS = ("rx", "ry", "rz", "tx", "ty", "tz")
 # ------------------------------------------------------------------------------------- helpers
 
 
-def _skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrices of vectors ``(..., 3)`` -> ``(..., 3, 3)``."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], axis=-1),
-            np.stack([v[..., 2], z, -v[..., 0]], axis=-1),
-            np.stack([-v[..., 1], v[..., 0], z], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-def _exp_so3(w: FloatArray) -> FloatArray:
-    """Rotation matrix of a rotation vector ``(3,)`` (Rodrigues)."""
-    th = float(np.linalg.norm(w))
-    K = _skew(w)
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
-
-
 def _flange_rotations(frame: tuple[FloatArray, ...]) -> FloatArray:
     """Rotation matrices ``(n, 3, 3)`` of a chain frame given as (x, y, z, o) columns ``(3, n)``."""
     return np.stack(frame[:3], axis=1).transpose(2, 0, 1)
@@ -895,7 +873,7 @@ def calibrate(
                 for s in range(S):
                     tw = step[6 * s : 6 * s + 6]
                     T = np.eye(4)
-                    T[:3, :3] = _exp_so3(tw[:3])
+                    T[:3, :3] = matrix_from_rotvec(tw[:3])
                     T[:3, 3] = tw[3:]
                     nb.append(T @ bases[s])
                 trial = (
@@ -903,7 +881,7 @@ def calibrate(
                     probe + step[i_probe:i_c],
                     c + step[i_c:i_rot],
                     nb,
-                    _exp_so3(step[i_rot:]) @ Rfp if n_rot else Rfp,
+                    matrix_from_rotvec(step[i_rot:]) @ Rfp if n_rot else Rfp,
                 )
                 cost_new, res_new, frames_new, preds_new = forward(trial)
                 if cost_new <= cost:
