@@ -315,6 +315,27 @@ def calibrate_with(
     return build
 
 
+def with_joints(inp: Inputs) -> str:
+    """meas9 with each shot's joint readings (from poses9, by point): calibration data."""
+    poses = rows(inp.poses9)
+    head = poses[0]
+    qcols = [c for c in head if c.startswith("q") and c.endswith("_deg")]
+    q_of = {r[head.index("point")]: [r[head.index(c)] for c in qcols] for r in poses[1:]}
+    t = rows(inp.meas9)
+    i_point = t[0].index("point")
+    return join([t[0] + qcols] + [r + q_of[r[i_point]] for r in t[1:]])
+
+
+def calibrate_data_with(
+    data: Callable[[Inputs], str], *extra: str, robot: str = ROBOT, out: str = "out"
+) -> Builder:
+    def build(d: Path, inp: Inputs) -> list[str]:
+        f = write(d, "setup.csv", data(inp))
+        return ["calibrate", "--robot", robot, "--data", str(f), "-o", str(d / out), *extra]
+
+    return build
+
+
 def ipa_cell(row: int, column: int, value: str) -> Callable[[Path], None]:
     def mutate(series: Path) -> None:
         f = series / "measurements_iso_cubes.csv"
@@ -1028,6 +1049,43 @@ def _cases() -> list[Case]:
             "plane-height-not-finite",
             assess_with(meas=lambda i: with_plane_shots(i.meas9), extra=("--plane-z-mm", "nan")),
             ("mounting plane", "nan"),
+        )
+    )
+    # ---- calibrate --data: joint/measurement pairs of one's own
+    S = "setup.csv"
+    add(
+        Case(
+            "calibrate-data-without-joints",
+            calibrate_data_with(lambda i: i.meas9, "--test", "setup"),
+            (S, "row 1", "joint columns"),
+        )
+    )
+    add(
+        Case(
+            "calibrate-data-joint-outside-limits",
+            calibrate_data_with(lambda i: set_cell(with_joints(i), 4, "q2_deg", "-300")),
+            (S, "row 4", "q2_deg", "outside its limits"),
+        )
+    )
+    add(
+        Case(
+            "calibrate-data-unknown-test",
+            calibrate_data_with(with_joints, "--test", "elsewhere"),
+            ("unknown calibration set-up 'elsewhere'",),
+        )
+    )
+    add(
+        Case(
+            "calibrate-data-too-few-poses-to-hold-out",
+            calibrate_data_with(with_joints),
+            (S, "at least 10 distinct poses"),
+        )
+    )
+    add(
+        Case(
+            "calibrate-data-with-ipa",
+            calibrate_data_with(with_joints, "--ipa", "somewhere"),
+            ("not both",),
         )
     )
     add(
