@@ -267,7 +267,7 @@ def test_real_series_d_with_the_calibrated_predictor(ipa_calibration, capsys, tm
     assert _rms_mm(pred.predict_base(poses.q), X_M) == pytest.approx(rms_assess, abs=atol_mm)
     assert rms_calibrate == pytest.approx(0.4364, abs=0.002)  # README, held-out D
     assert rms_assess == pytest.approx(0.4388, abs=0.002)
-    # against the model file alone (the README's 0.50 mm through --robot cal/model.toml)
+    # against the model file alone (README: 0.58 mm through --robot cal/model.toml)
     code, err = run(
         capsys,
         "assess",
@@ -284,3 +284,40 @@ def test_real_series_d_with_the_calibrated_predictor(ipa_calibration, capsys, tm
     assert code == 0, err
     alone = json.loads((tmp_path / "file" / "report.json").read_text())
     assert alone["registration"]["rms_residual_mm"] > rms_assess + 0.05
+
+
+@pytest.mark.parametrize(
+    ("edit", "needles"),
+    [
+        (lambda d: d["predictor"]["joint_terms"][0].update(kind=["gravity"]), ("kind",)),
+        (lambda d: d["predictor"]["joint_terms"][0].update(coefficient=1e300), ("plausible",)),
+        (lambda d: d["predictor"].update(base_tilt_rad_per_Nm=[1e300, 0.0]), ("plausible",)),
+        (lambda d: d["predictor"]["nominal_masses_kg"].__setitem__(1, 1e308), ("plausible",)),
+        (lambda d: d.update(robot="KUKA KR 6 R900 sixx"), ("different calibrations",)),
+    ],
+)
+def test_absurd_or_mismatched_calibration_files(campaign, capsys, tmp_path, edit, needles):
+    """Finite but absurd numbers, a non-string kind, another robot's file: one line naming
+    calibration.json (review: they surfaced as NaN in the measurements file, or a TypeError)."""
+    bad = tmp_path / "bad"
+    shutil.copytree(campaign / "cal", bad)
+    doc = json.loads((bad / "calibration.json").read_text())
+    edit(doc)
+    (bad / "calibration.json").write_text(json.dumps(doc))
+    code, err = _assess(capsys, campaign, "x", "--calibration", bad)
+    assert_bad_input((code, err), "calibration.json", *needles)
+
+
+def test_calibrate_never_writes_half_a_pair(ur10, tmp_path):
+    """calibration.json unwritable: model.toml is not replaced either (they are read as a pair)."""
+    from robacc.errors import OutputError
+
+    out = tmp_path / "cal"
+    out.mkdir()
+    (out / "model.toml").write_text("old\n")
+    (out / "calibration.json").mkdir()
+    from robacc.calibration import nominal_result
+
+    with pytest.raises(OutputError, match="existing directory"):
+        write_calibration(nominal_result(ur10, (0.0, 0.0, 0.1)), {}, out)
+    assert (out / "model.toml").read_text() == "old\n"

@@ -1078,7 +1078,7 @@ def _cases() -> list[Case]:
         Case(
             "calibrate-data-too-few-poses-to-hold-out",
             calibrate_data_with(with_joints),
-            (S, "at least 10 distinct poses"),
+            (S, "at least 10 poses"),
         )
     )
     add(
@@ -1086,6 +1086,13 @@ def _cases() -> list[Case]:
             "calibrate-data-with-ipa",
             calibrate_data_with(with_joints, "--ipa", "somewhere"),
             ("not both",),
+        )
+    )
+    add(
+        Case(
+            "plane-height-absurd",
+            assess_with(meas=lambda i: with_plane_shots(i.meas9), extra=("--plane-z-mm", "1e308")),
+            ("mounting plane", "within"),
         )
     )
     add(

@@ -113,3 +113,35 @@ def test_estimate_is_deterministic_and_repeatable(kuka, plan9):
     np.testing.assert_array_equal(a.delta, b.delta)
     np.testing.assert_array_equal(a.T_base_tracker, b.T_base_tracker)
     assert a.iterations == b.iterations <= 10
+
+
+def test_param_columns_of_a_chain_turned_about_the_base_origin(ur10):
+    """A chain turned by R0 about the base origin (the mounting tilt of robacc.calibration): row 1's
+    columns need R0's axes (review: with the untilted axes dtheta1/dd1 were off)."""
+    from robacc.frames import matrix_from_rotvec
+    from robacc.identification import param_columns_from_frames
+    from robacc.kinematics import chain_columns
+
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-2, 2, (7, 6))
+    R0 = matrix_from_rotvec(rng.normal(0, 0.3, (7, 3)))  # exaggerated tilts, one per pose
+    rows = ur10.rows.copy()
+
+    def p_of(r):
+        frames, _ = chain_columns(r, q, ur10.convention, keep=True)
+        return np.einsum("nij,jn->in", R0, frames[-1][3])  # (3, n)
+
+    frames, _ = chain_columns(rows, q, ur10.convention, keep=True)
+    turned = [tuple(np.einsum("nij,jn->in", R0, v) for v in f) for f in frames]
+    axes0 = (np.ascontiguousarray(R0[:, :, 0].T), np.ascontiguousarray(R0[:, :, 2].T))
+    index = list(range(4 * 7))
+    J = param_columns_from_frames(turned, ur10.convention, index, axes0)
+    J_plain = param_columns_from_frames(turned, ur10.convention, index)
+    h = 1e-6
+    for flat in index:
+        dr = np.zeros(rows.size)
+        dr[flat] = h
+        fd = (p_of(rows + dr.reshape(rows.shape)) - p_of(rows - dr.reshape(rows.shape))) / (2 * h)
+        np.testing.assert_allclose(J[flat], fd, atol=1e-8)
+    # without the turned start frame, row 1 (dtheta1, dd1) is wrong: the test can fail
+    assert np.max(np.abs(J_plain[0:2] - J[0:2])) > 1e-2

@@ -9,9 +9,10 @@ from robacc.io import write_measurements
 from robacc.io.calibration_data import read_calibration_data, split_calibration_data
 
 
-def _write(path, n_poses=12, cycles=2, n_joints=6, seed=0, rotations=False):
+def _write(path, n_poses=12, cycles=2, n_joints=6, seed=0, rotations=False, encoder=0.0):
     rng = np.random.default_rng(seed)
     q = np.repeat(rng.uniform(-1, 1, (n_poses, n_joints)), cycles, axis=0)
+    q = q + rng.normal(0.0, encoder, q.shape)  # logged readings differ from cycle to cycle
     m = Measurements(
         point=tuple(f"D{i:02d}" for i in range(n_poses) for _ in range(cycles)),
         cycle=np.tile(np.arange(1, cycles + 1), n_poses),
@@ -46,9 +47,17 @@ def test_split_by_name_and_by_held_out_poses(tmp_path):
     (tr,), (te,) = split_calibration_data(one)
     assert tr.name == "a:train" and te.name == "a:test"
     assert len(tr) == 20 and len(te) == 4  # poses 5 and 10 of 12, both cycles each
-    # a pose is never on both sides
-    keys = lambda x: {tuple(np.round(r, 9)) for r in x.q}  # noqa: E731
-    assert not keys(tr) & keys(te)
+    assert set(te.point) == {"D04", "D09"} and not set(tr.point) & set(te.point)
+
+
+def test_a_pose_stays_on_one_side_whatever_its_joint_readings(tmp_path):
+    """Real logged joints differ between cycles (1e-4 rad in the IPA data): the split goes by
+    point name, not by joint readings (review: by readings every shot became a pose)."""
+    _write(tmp_path / "noisy.csv", n_poses=15, cycles=3, encoder=1e-4)
+    s = read_calibration_data([tmp_path / "noisy.csv"], n_joints=6)
+    (tr,), (te,) = split_calibration_data(s)
+    assert len(te) == 9 and len(tr) == 36  # poses 5, 10, 15 with their 3 cycles each
+    assert not set(tr.point) & set(te.point)
 
 
 @pytest.mark.parametrize(
@@ -58,6 +67,7 @@ def test_split_by_name_and_by_held_out_poses(tmp_path):
         ({"train": "a", "test": "a"}, "in both"),
         ({}, "expected --test"),
         ({"test": "a,b"}, "at least one training set-up"),
+        ({"train": "a,a", "test": "b"}, "distinct set-ups in --train"),
     ],
 )
 def test_bad_split(tmp_path, kwargs, match):
@@ -84,10 +94,14 @@ def test_bad_files(tmp_path):
     limits = np.tile([-0.5, 0.5], (6, 1))
     with pytest.raises(DataFileError, match=r"row \d+, column 'q\d_deg'.*outside its limits"):
         read_calibration_data([tmp_path / "z.csv"], n_joints=6, limits=limits)
-    _write(tmp_path / "few.csv", n_poses=1, cycles=2)
-    with pytest.raises(DataFileError, match="at least 3"):
+    _write(tmp_path / "few.csv", n_poses=1, cycles=3)
+    with pytest.raises(DataFileError, match="at least 4"):
         read_calibration_data([tmp_path / "few.csv"], n_joints=6)
     _write(tmp_path / "small.csv", n_poses=6, cycles=1)
     s = read_calibration_data([tmp_path / "small.csv"], n_joints=6)
-    with pytest.raises(RobaccError, match="at least 10 distinct poses"):
+    with pytest.raises(RobaccError, match=r"small\.csv: expected at least 10 poses"):
+        split_calibration_data(s)
+    _write(tmp_path / "thin.csv", n_poses=12, cycles=1)
+    s = read_calibration_data([tmp_path / "thin.csv"], n_joints=6)
+    with pytest.raises(RobaccError, match=r"test part .* 2 pairs, fewer than 4"):
         split_calibration_data(s)

@@ -28,6 +28,9 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
+PLANE_Z_MAX = 10.0
+"""[m] bound on ``--plane-z-mm``: a robot base frame is not 10 m off its mounting plate."""
+
 REFERENCE_CONSTRAINT_WEIGHT = 1e4
 """Weight of a base-reference point (against 1 per pose) with the methods ``joint`` and
 ``registration``, whose models cannot absorb dd1 and the other errors the reference reveals."""
@@ -91,8 +94,11 @@ def assess(
         raise DataFileError(
             f"expected joint columns q1_deg..q{model.n_joints}_deg", path=poses_source
         )
-    if not np.isfinite(plane_z):
-        raise EstimationError(f"Expected a finite height of the mounting plane, got {plane_z}")
+    if not (np.isfinite(plane_z) and abs(plane_z) <= PLANE_Z_MAX):
+        raise EstimationError(
+            f"Expected the height of the mounting plane within ±{PLANE_Z_MAX:g} m of the base "
+            f"origin, got {plane_z!r} m"
+        )
     reference, meas = split_base_reference(meas, fiducials=fiducials, plane_z=plane_z)
     if reference is not None:
         clash = [p for p in reference.points if p in set(poses.points)]

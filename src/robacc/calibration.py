@@ -1117,14 +1117,17 @@ def write_calibration(
     ``model_only`` (test statistics of the model file alone, without compliance) is recorded in
     the JSON when given.
     """
-    from robacc.atomic import check_output_dir, write_text_atomic
+    from robacc.atomic import check_output_dir, check_output_file, write_text_atomic
     from robacc.model import model_to_toml
 
     out = Path(out_dir)
     check_output_dir(out)
-    out.mkdir(parents=True, exist_ok=True)
     model_path = out / "model.toml"
     json_path = out / "calibration.json"
+    # both checked before either is written: the two files are read as a pair (load_calibration)
+    check_output_file(model_path)
+    check_output_file(json_path)
+    out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(model_path, model_to_toml(result.model))
     doc = calibration_document(result, validation)
     if result.compliance is not None or result.base_tilt is not None:
@@ -1307,7 +1310,7 @@ def load_calibration(directory: str | Path) -> Predictor:
             raise ModelFileError(
                 f"expected a joint between 1 and {nj}, got {j}", path=src, key=f"{key}.joint"
             )
-        if t["kind"] not in _TERM_UNITS:
+        if not isinstance(t["kind"], str) or t["kind"] not in _TERM_UNITS:
             raise ModelFileError(
                 f"expected one of {', '.join(_TERM_UNITS)}, got {t['kind']!r}",
                 path=src,
@@ -1337,7 +1340,7 @@ def load_calibration(directory: str | Path) -> Predictor:
         )
     except ValueError as exc:
         raise ModelFileError(str(exc), path=src, key="predictor.nominal_rows") from None
-    return Predictor(
+    predictor = Predictor(
         model=model,
         nominal=nominal,
         terms=JointTerms(joints=tuple(joints), kinds=tuple(kinds)),
@@ -1345,6 +1348,38 @@ def load_calibration(directory: str | Path) -> Predictor:
         base_tilt=tilt,
         source=str(d),
     )
+    # Finite but absurd numbers (1e300) pass the checks above and would surface later as NaN,
+    # far from this file: evaluate the predictor once, at the zero pose and at the joint limits'
+    # centre, and refuse it here if it does not give a plausible position.
+    lim = np.asarray(model.joint_limits, dtype=float)
+    q_try = np.vstack([np.zeros(nj), 0.5 * (lim[:, 0] + lim[:, 1])])
+    with np.errstate(all="ignore"):
+        p_try = predictor.predict_base(q_try)
+        # deflections and tilt beyond a radian are no compliance: sin/cos would hide them
+        dq = np.zeros(1)
+        if predictor.coefficients is not None and len(predictor.terms):
+            dq = predictor.coefficients * term_basis(predictor.terms, nominal, q_try)
+        tilt_rad = np.zeros(1)
+        if predictor.base_tilt is not None:
+            tilt_rad = predictor.base_tilt * gravity_moments(nominal, q_try)
+        big = max(float(np.max(np.abs(dq))), float(np.max(np.abs(tilt_rad))))
+    if not (np.all(np.isfinite(p_try)) and np.max(np.abs(p_try)) < 1e3 and big < 1.0):
+        raise ModelFileError(
+            "the predictor does not give a plausible probe position (non-finite, beyond 1 km, "
+            "or joints deflected or the base tilted by over 1 rad): a coefficient, tilt, mass "
+            "or row is absurd",
+            path=src,
+            key="predictor",
+        )
+    robot = doc.get("robot")
+    if robot is not None and robot != model.name:
+        raise ModelFileError(
+            f"expected the robot of {model_path} ({model.name!r}), got {robot!r}: the two files "
+            "come from different calibrations",
+            path=src,
+            key="robot",
+        )
+    return predictor
 
 
 # --------------------------------------------------------------------------------------------- CLI
@@ -1375,6 +1410,8 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     if data_files and getattr(args, "ipa", None):
         raise RobaccError("expected either --data FILE ... or --ipa DIR, not both")
     series_q: dict[str, tuple[FloatArray, FloatArray, FloatArray | None]] = {}
+    sources: dict[str, str] = {}
+    unused: list[str] = []
     if data_files:
         from robacc.io.calibration_data import read_calibration_data, split_calibration_data
         from robacc.kinematics import fk_tool
@@ -1383,7 +1420,10 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
         tr_s, te_s = split_calibration_data(own, train=args.train, test=args.test)
         for c in (*tr_s, *te_s):
             series_q[c.name] = (c.q, c.p_tracker, c.R_tracker)
+            sources[c.name] = c.source
         train_l, test_l = [c.name for c in tr_s], [c.name for c in te_s]
+        used = {c.source for c in (*tr_s, *te_s)}
+        unused = [v.source for v in own.values() if v.source not in used]
         # the model's tool row is the start of the probe (the tracked point on the flange)
         probe0 = fk_tool(model)[:3, 3]
     else:
@@ -1400,6 +1440,7 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
             k: read_ipa_series(ipa_series_dir(args.ipa, k)) for k in dict.fromkeys(train_l + test_l)
         }
         series_q = {k: (v.q, v.p_tracker, v.R_tracker) for k, v in ipa.items()}
+        sources = {k: str(ipa_series_dir(args.ipa, k)) for k in ipa}
         probe0 = ipa[train_l[0]].T_flange_probe_init[:3, 3]
     train = [(k, series_q[k][0], series_q[k][1]) for k in train_l]
     harmonics = [int(j) for j in _letters(getattr(args, "harmonics", None) or "")]
@@ -1414,30 +1455,53 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
         missing = [k for k in train_l if series_q[k][2] is None]
         if missing:
             raise DataFileError(
-                f"--orientation-scale needs measured orientations (rx_deg, ry_deg, rz_deg), "
-                f"none in {missing[0]}"
+                "--orientation-scale needs measured orientations (rx_deg, ry_deg, rz_deg), "
+                f"none in series {missing[0]!r}",
+                path=sources.get(missing[0]),
             )
         rotations = {k: R for k in train_l if (R := series_q[k][2]) is not None}
     compliance = bool(args.compliance)
-    result = calibrate(
-        model,
-        train,
-        compliance=compliance,
-        harmonics=harmonics,
-        probe0=probe0,
-        rotations=rotations,
-        orientation_scale=scale if scale > 0 else ORIENTATION_SCALE,
-        # the mounting tilt comes with the gravity compliance (lower held-out RMS on every
-        # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
-        base_tilt=compliance and bool(getattr(args, "base_tilt", True)),
-    )
-    validation = {k: validate(result, (k, series_q[k][0], series_q[k][1])) for k in test_l}
+    if getattr(args, "output", None):
+        from robacc.atomic import check_output_dir, check_output_file
+
+        # before the fit: a bad output path must not cost the work, nor change anything
+        check_output_dir(Path(args.output))
+        check_output_file(Path(args.output) / "model.toml")
+        check_output_file(Path(args.output) / "calibration.json")
+
+    def named(exc: EstimationError, names: Sequence[str]) -> EstimationError:
+        where = ", ".join(dict.fromkeys(sources.get(k, k) for k in names))
+        return EstimationError(f"{where}: {exc}")
+
+    try:
+        result = calibrate(
+            model,
+            train,
+            compliance=compliance,
+            harmonics=harmonics,
+            probe0=probe0,
+            rotations=rotations,
+            orientation_scale=scale if scale > 0 else ORIENTATION_SCALE,
+            # the mounting tilt comes with the gravity compliance (lower held-out RMS on every
+            # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
+            base_tilt=compliance and bool(getattr(args, "base_tilt", True)),
+        )
+    except EstimationError as exc:
+        raise named(exc, train_l) from None
+    validation = {}
+    for k in test_l:
+        try:
+            validation[k] = validate(result, (k, series_q[k][0], series_q[k][1]))
+        except EstimationError as exc:
+            raise named(exc, [k]) from None
     model_only: dict[str, dict[str, Any]] = {}
     if result.compliance is not None or result.base_tilt is not None:
         # model.toml cannot carry joint terms: say what the file alone predicts on the test series
         geometric = nominal_result(result.model, result.probe)
         model_only = {k: validate(geometric, (k, series_q[k][0], series_q[k][1])) for k in test_l}
     say(f"calibrated {model.name} on {','.join(train_l)}: {result.message}")
+    if unused:
+        say(f"not used (in neither --train nor --test): {', '.join(unused)}")
     say(f"dropped as redundant: {', '.join(result.dropped) or 'none'}")
     say(f"condition number {result.condition_number:.3g}")
     if result.orientation_rms_deg:

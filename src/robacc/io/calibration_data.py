@@ -8,7 +8,8 @@ orientations are asked for. The series is named after the file's stem (``setup_a
 
 Train and test: with several files, ``--test`` names the held-out set-ups and ``--train`` (default:
 all others) the training ones. With a single file and no ``--test``, every ``HOLD_OUT_EVERY``-th
-pose (by point name, in order of first appearance; all shots of a pose together) is held out as
+pose (by point name, in order of first appearance; all shots of a pose, whatever their logged joint
+readings, together) is held out as
 ``<stem>:test`` and the rest trained on as ``<stem>:train``; like any test set, it gets a base of
 its own, re-fitted with the calibrated model.
 """
@@ -29,6 +30,8 @@ FloatArray = NDArray[np.float64]
 
 HOLD_OUT_EVERY = 5
 """With one file and no ``--test``: every 5th pose is held out (20 %)."""
+MIN_PAIRS = 4
+"""Fewest pairs of a set-up (and of each side of a split): a rigid base needs non-collinear points."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +41,8 @@ class CalibrationSeries:
     Attributes
     ----------
     name : str
+    point : tuple of str, length n
+        The pose each pair belongs to (cycles of one pose share the name).
     q : ndarray, shape (n, n_joints)
         Joint readings [rad].
     p_tracker : ndarray, shape (n, 3)
@@ -49,6 +54,7 @@ class CalibrationSeries:
     """
 
     name: str
+    point: tuple[str, ...]
     q: FloatArray
     p_tracker: FloatArray
     R_tracker: FloatArray | None
@@ -114,12 +120,18 @@ def read_calibration_data(
                     row=None if m.rows is None else int(m.rows[i]),
                     column=f"q{j + 1}_deg",
                 )
-        if len(m) < 3:
+        if len(m) < MIN_PAIRS:
             raise DataFileError(
-                f"expected at least 3 joint/measurement pairs, got {len(m)}", path=m.source
+                f"expected at least {MIN_PAIRS} joint/measurement pairs, got {len(m)}",
+                path=m.source,
             )
         out[name] = CalibrationSeries(
-            name=name, q=m.q, p_tracker=m.p_tracker, R_tracker=m.R_tracker, source=m.source
+            name=name,
+            point=m.point,
+            q=m.q,
+            p_tracker=m.p_tracker,
+            R_tracker=m.R_tracker,
+            source=m.source,
         )
         where[name] = str(path)
     return out
@@ -153,6 +165,9 @@ def split_calibration_data(
             raise RobaccError(
                 f"unknown calibration set-up {n!r} (the --data files are {', '.join(names)})"
             )
+    for flag, lst in (("--train", tr), ("--test", te)):
+        if len(set(lst)) != len(lst):
+            raise RobaccError(f"expected distinct set-ups in {flag}, got {','.join(lst)}")
     both = sorted(set(tr) & set(te))
     if both:
         raise RobaccError(f"set-up {both[0]!r} is in both --train and --test")
@@ -170,23 +185,27 @@ def split_calibration_data(
 def _hold_out(
     s: CalibrationSeries, every: int
 ) -> tuple[list[CalibrationSeries], list[CalibrationSeries]]:
-    """Every ``every``-th pose of one set-up as the test set (poses = distinct joint readings)."""
-    # poses are told apart by their joint readings (rounded to 1e-9 rad): cycles of one pose share
-    # them, so a pose never ends up on both sides
-    keys = [tuple(np.round(row, 9)) for row in s.q]
-    order = list(dict.fromkeys(keys))
+    """Every ``every``-th pose of one set-up as the test set; a pose is a point name, all its
+    shots (cycles, each with its own joint readings) go to the same side."""
+    order = list(dict.fromkeys(s.point))
     if len(order) < 2 * every:
         raise RobaccError(
-            f"expected at least {2 * every} distinct poses in {s.source} to hold out every "
-            f"{every}th one (got {len(order)}); give a second --data file and --test instead"
+            f"{s.source}: expected at least {2 * every} poses (point names) to hold out every "
+            f"{every}th one, got {len(order)}; give a second --data file and --test instead"
         )
     held = {k for i, k in enumerate(order) if i % every == every - 1}
-    mask = np.array([k in held for k in keys], dtype=bool)
+    mask = np.array([p in held for p in s.point], dtype=bool)
 
     def part(sel: NDArray[np.bool_], tag: str) -> CalibrationSeries:
+        if int(sel.sum()) < MIN_PAIRS:
+            raise RobaccError(
+                f"{s.source}: the {tag} part of the every-{every}th-pose split has "
+                f"{int(sel.sum())} pairs, fewer than {MIN_PAIRS}; measure more poses or cycles"
+            )
         R = None if s.R_tracker is None else s.R_tracker[sel]
         return CalibrationSeries(
             name=f"{s.name}:{tag}",
+            point=tuple(p for p, k in zip(s.point, sel, strict=True) if k),
             q=s.q[sel],
             p_tracker=s.p_tracker[sel],
             R_tracker=R,
