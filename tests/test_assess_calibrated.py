@@ -137,6 +137,10 @@ def test_csv_campaign_with_the_calibrated_predictor(campaign, capsys):
     assert max(p["positioning_error_mm"] for p in doc["points"]) < 0.05
     md = (campaign / "with" / "report.md").read_text()
     assert "Predictor: calibrated (DH + probe + gravity compliance of joints 2, 3" in md
+    # the coefficients used, where the identified parameters would be
+    assert (
+        "None re-estimated" in md and "- `c2_rad_per_Nm` = " in md and "`tilt_y_rad_per_Nm`" in md
+    )
     # the same campaign with the calibrated model file alone: the deflection terms are missing
     code, err = _assess(
         capsys,

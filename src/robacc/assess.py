@@ -498,6 +498,15 @@ def report_markdown(doc: dict[str, Any]) -> str:
             )
     lines += ["", "## Identified parameters", ""]
     ident_values = doc["identified"]
+    cal = doc.get("calibration")
+    if not ident_values and cal:
+        lines += [
+            f"None re-estimated: the calibrated predictor ({cal['predictor']}) is used as it is, "
+            "with the coefficients of its calibration:",
+            "",
+        ]
+        for k, v in cal["coefficients"].items():
+            lines.append(f"- `{k}` = {v:.6g}")
     for k, v in ident_values.items():
         name, _, unit = k.rpartition("_")
         if name.endswith("_std"):
