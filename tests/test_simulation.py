@@ -409,3 +409,18 @@ def test_noise_sample_rejects_bad_points() -> None:
         IsotropicNoise(1e-6).sample(np.random.default_rng(0), np.zeros((4, 2)))
     with pytest.raises(EstimationError, match="finite"):
         PaperNoise().sample(np.random.default_rng(0), np.array([[np.nan, 0.0, 0.0]]))
+
+
+def test_actual_robot_and_placement(kuka):
+    from robacc.model import load_deviations
+    from robacc.simulation import actual_robot_and_placement
+
+    dev = load_deviations("paper-tab-3-3-corrected").delta
+    by_name, T = actual_robot_and_placement(kuka)
+    by_array, _ = actual_robot_and_placement(kuka, deviations=dev)
+    np.testing.assert_array_equal(by_name.rows, by_array.rows)
+    np.testing.assert_array_equal(T, paper_instrument_pose(orthonormalize=False))
+    with pytest.raises(EstimationError, match="deviations of shape"):
+        actual_robot_and_placement(kuka, deviations=np.zeros((3, 4)))
+    with pytest.raises(EstimationError, match="T_base_tracker of shape"):
+        actual_robot_and_placement(kuka, T_base_tracker=np.eye(3))

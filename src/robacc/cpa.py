@@ -1087,29 +1087,18 @@ def cpa_paper_study(
     actual robot and the instrument placement.
     """
     from robacc.base_reference import simulate_plane_shots
-    from robacc.model import apply_deviations, load_deviations, load_model
+    from robacc.model import load_model
     from robacc.planning import plan_iso_test
     from robacc.simulation import (
         PaperNoise,
-        paper_instrument_pose,
+        actual_robot_and_placement,
         simulate_measurements,
         tracker_from_base,
     )
 
     model = load_model("kuka-kr6-r900-sixx")
-    if isinstance(deviations, str):
-        delta = load_deviations(deviations, n_rows=model.n_joints + 1).delta
-    else:
-        delta = np.asarray(deviations, dtype=float)
-        if delta.shape != model.rows.shape or not np.all(np.isfinite(delta)):
-            raise EstimationError(
-                f"Expected finite deviations of shape {model.rows.shape}, got {delta.shape}"
-            )
-    actual = apply_deviations(model, delta)
-    T_bt = (
-        paper_instrument_pose(orthonormalize=False)
-        if T_base_tracker is None
-        else np.asarray(T_base_tracker, dtype=float)
+    actual, T_bt = actual_robot_and_placement(
+        model, deviations=deviations, T_base_tracker=T_base_tracker
     )
     origin_true = tracker_from_base(T_bt)[:3, 3]
     if isinstance(noise, str) and noise == "paper":
