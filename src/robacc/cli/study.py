@@ -64,7 +64,9 @@ def cli_study(args: Any, say: Callable[[str], None]) -> int:
     """``robacc study --trials N --seed S [--points 5,9] [--json out.json] [--progress]``.
 
     ``args`` needs ``trials``, ``seed``, ``points`` (e.g. ``"5,9"``), ``json`` (path or None) and
-    ``progress`` (bool); optional ``methods`` (e.g. ``"joint,rigid"``) and ``chunk_size``. Prints
+    ``progress`` (bool); optional ``methods`` (e.g. ``"joint,rigid"``), ``chunk_size`` and
+    ``workers``. Beyond 100 000 trials the statistics are streamed (bounded memory; the intervals
+    carry their error bounds, see :mod:`robacc.studies.statistics`). Prints
     the pooled summary with ``say``; writes the :func:`study_to_dict` document atomically.
     """
     import numbers
@@ -95,6 +97,7 @@ def cli_study(args: Any, say: Callable[[str], None]) -> int:
         methods=methods,
         point_sets=_parse_points(getattr(args, "points", "5,9")),
         chunk_size=getattr(args, "chunk_size", None) or 5000,
+        workers=getattr(args, "workers", None),
         progress=_progress(progress_bar) if getattr(args, "progress", False) else None,
     )
     say(summary_text(result))
@@ -124,6 +127,13 @@ def register(sub: Any) -> None:
     )
     s.add_argument("--points", default="5,9", help="ISO point sets, e.g. 5,9")
     s.add_argument("--methods", default="joint", help="joint and/or rigid (registration only)")
+    s.add_argument(
+        "--workers",
+        type=count(1, 1024, "a number of processes"),
+        default=None,
+        help="processes solving chunks (default: every core from 20000 trials on); "
+        "the results do not depend on it",
+    )
     s.add_argument("--json", type=path, help="write the statistics as JSON here")
     s.add_argument("--progress", action="store_true", help="progress bar on stderr")
     s.add_argument("--no-timings", action="store_true", help="leave the run time out of --json")

@@ -46,7 +46,7 @@ import math
 import numbers
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,12 +68,20 @@ from robacc.simulation.campaign import (
     deviation_from_spherical,
     simulate_measurements,
 )
+from robacc.studies.statistics import (
+    STREAM_BINS,
+    Distribution,
+    StreamingSample,
+    coverage_intervals,
+    describe,
+)
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
 
 __all__ = [
+    "EXACT_TRIALS",
     "JOINT_PARAMETERS",
     "METHODS",
     "Distribution",
@@ -390,110 +398,6 @@ def draw_trials(
 
 
 # --------------------------------------------------------------------------------------------------
-# Statistics
-
-
-@dataclass(frozen=True)
-class Distribution:
-    """Summary of a Monte-Carlo sample, GUM Supplement 1 (JCGM 101:2008) 7.6-7.7.
-
-    Attributes
-    ----------
-    n : int
-        Sample size (successful trials).
-    mean, sd : float
-        Mean and standard deviation (n - 1).
-    symmetric_95 : (float, float)
-        Probabilistically symmetric 95 % coverage interval (the 2.5 % and 97.5 % order statistics).
-    shortest_95 : (float, float)
-        Shortest 95 % coverage interval.
-    """
-
-    n: int
-    mean: float
-    sd: float
-    symmetric_95: tuple[float, float]
-    shortest_95: tuple[float, float]
-
-    def to_dict(self, scale: float = 1.0) -> dict[str, Any]:
-        return {
-            "n": self.n,
-            "mean": self.mean * scale,
-            "sd": self.sd * scale,
-            "symmetric_95": [v * scale for v in self.symmetric_95],
-            "shortest_95": [v * scale for v in self.shortest_95],
-        }
-
-
-def coverage_intervals(
-    values: ArrayLike, p: float = 0.95
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """GUM S1 7.7 coverage intervals from the order statistics of ``M`` samples, per column.
-
-    With the sorted values ``y_(1) <= ... <= y_(M)`` and ``q = pM`` if that is an integer, else
-    ``int(pM + 1/2)``, every ``[y_(r), y_(r+q)]`` (r = 1..M - q) is a 100p % coverage interval; the
-    probabilistically symmetric one has ``r = (M - q)/2`` if that is an integer, else
-    ``int((M - q + 1)/2)``; the shortest one has the r minimising ``y_(r+q) - y_(r)``.
-
-    Parameters
-    ----------
-    values : array_like, shape (M,) or (M, k)
-        Samples (finite), M >= 2, along the first axis.
-    p : float
-        Coverage probability, 0 < p < 1.
-
-    Returns
-    -------
-    sym_low, sym_high, short_low, short_high : ndarray, shape () or (k,)
-    """
-    y = np.asarray(values, dtype=float)
-    if y.ndim not in (1, 2) or y.shape[0] < 2:
-        raise EstimationError(f"Expected at least 2 samples along axis 0, got shape {y.shape}")
-    if not np.all(np.isfinite(y)):
-        raise EstimationError("Expected finite samples, got NaN or inf")
-    if not (isinstance(p, numbers.Real) and 0.0 < float(p) < 1.0):
-        raise EstimationError(f"Expected 0 < p < 1, got {p!r}")
-    M = y.shape[0]
-    y = np.sort(y, axis=0)
-    pm = float(p) * M
-    q = round(pm) if abs(pm - round(pm)) < 1e-9 else int(pm + 0.5)
-    q = min(max(q, 1), M - 1)
-    half = (M - q) / 2.0
-    r = int(half) if half == int(half) else int((M - q + 1) / 2.0)
-    r = min(max(r, 1), M - q)
-    # 1-based r -> 0-based index r - 1
-    sym_low, sym_high = y[r - 1], y[r - 1 + q]
-    widths = y[q:] - y[: M - q]  # r = 1..M-q
-    best = np.argmin(widths, axis=0)
-    short_low = np.take_along_axis(y[: M - q], np.expand_dims(best, 0), axis=0)[0]
-    short_high = np.take_along_axis(y[q:], np.expand_dims(best, 0), axis=0)[0]
-    return sym_low, sym_high, short_low, short_high
-
-
-def describe(values: ArrayLike) -> list[Distribution | None]:
-    """:class:`Distribution` of each column of ``values`` (M, k); None for a column with M < 2."""
-    y = np.asarray(values, dtype=float)
-    if y.ndim == 1:
-        y = y[:, None]
-    M, k = y.shape
-    if M < 2:
-        return [None] * k
-    lo, hi, slo, shi = coverage_intervals(y)
-    mean = y.mean(axis=0)
-    sd = y.std(axis=0, ddof=1)
-    return [
-        Distribution(
-            n=M,
-            mean=float(mean[j]),
-            sd=float(sd[j]),
-            symmetric_95=(float(lo[j]), float(hi[j])),
-            shortest_95=(float(slo[j]), float(shi[j])),
-        )
-        for j in range(k)
-    ]
-
-
-# --------------------------------------------------------------------------------------------------
 # Results
 
 
@@ -593,6 +497,11 @@ class StudyResult:
         JSON-ready description of the scenario (units in the keys).
     seconds : float
         Wall time of the study.
+    points : dict of int to tuple of str
+        Point names per point set.
+
+    ``truth`` and ``trials`` are empty when the study was streamed (more than ``exact_trials``
+    trials, :func:`run_study`); the summaries are then there, with interval bounds.
     """
 
     n_trials: int
@@ -605,6 +514,7 @@ class StudyResult:
     actual_error: dict[int, dict[str, Distribution | None]]
     settings: dict[str, Any] = field(default_factory=dict)
     seconds: float = 0.0
+    points: dict[int, tuple[str, ...]] = field(default_factory=dict)
 
 
 def _named(points: tuple[str, ...], values: FloatArray) -> dict[str, Distribution | None]:
@@ -614,6 +524,23 @@ def _named(points: tuple[str, ...], values: FloatArray) -> dict[str, Distributio
     out: dict[str, Distribution | None] = dict(zip(points, per, strict=True))
     out["all"] = pooled[0]
     return out
+
+
+def _method_samples(
+    positioning_error: FloatArray, actual: FloatArray, success: BoolArray
+) -> dict[str, FloatArray]:
+    """The samples a :class:`MethodSummary` describes, from per-trial arrays (m, n) of one block.
+
+    ``error`` and ``AP`` over the successful trials; ``relative`` [%] over those whose actual
+    errors are all > 0 (an actual error of exactly 0 has no relative error).
+    """
+    est = positioning_error[success]
+    act = actual[success]
+    err = est - act
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = err / act * 100.0
+    rel_ok = np.all(act > 0.0, axis=1)
+    return {"error": err, "relative": rel[rel_ok], "AP": est}
 
 
 def _summarise(
@@ -627,13 +554,7 @@ def _summarise(
     for (method, n), tr in trials.items():
         t = truth[n]
         ok = tr.success
-        est = tr.positioning_error[ok]
-        act = t.actual_error[ok]
-        err = est - act
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = err / act * 100.0
-        # an actual error of exactly 0 has no relative error: leave those entries out
-        rel_ok = np.all(act > 0.0, axis=1)
+        smp = _method_samples(tr.positioning_error, t.actual_error, ok)
         n_trials = len(ok)
         summary[(method, n)] = MethodSummary(
             method=method,
@@ -642,9 +563,9 @@ def _summarise(
             n_failed=tr.n_failed,
             failure_fraction=tr.n_failed / n_trials,
             mean_iterations=float(tr.iterations[ok].mean()) if ok.any() else 0.0,
-            error=_named(t.points, err),
-            relative_error_pct=_named(t.points, rel[rel_ok]),
-            AP=_named(t.points, est),
+            error=_named(t.points, smp["error"]),
+            relative_error_pct=_named(t.points, smp["relative"]),
+            AP=_named(t.points, smp["AP"]),
         )
     RP = {n: _named(t.points, t.RP[t.measurable]) for n, t in truth.items()}
     actual = {n: _named(t.points, t.actual_error) for n, t in truth.items()}
@@ -660,7 +581,89 @@ def _summarise(
         actual_error=actual,
         settings=settings,
         seconds=seconds,
+        points=dict(scen.points),
     )
+
+
+class _StreamedSummary:
+    """The summaries of :func:`_summarise`, fed chunk by chunk, in memory independent of the trials.
+
+    Every sample of :func:`_summarise` goes into a :class:`~robacc.studies.statistics.StreamingSample`
+    per point set and quantity (its points as columns) and one for the pooled ``"all"``.
+    """
+
+    def __init__(self, scen: _Scenario) -> None:
+        self.scen = scen
+        self.n_trials = 0
+        self.samples: dict[str, tuple[StreamingSample, StreamingSample]] = {}
+        self.failed: dict[tuple[str, int], int] = {}
+        self.its: dict[tuple[str, int], int] = {}
+        self.succeeded: dict[tuple[str, int], int] = {}
+
+    def _feed(self, key: str, values: FloatArray) -> None:
+        if key not in self.samples:
+            self.samples[key] = (StreamingSample(values.shape[1]), StreamingSample(1))
+        per, pooled = self.samples[key]
+        per.update(values)
+        pooled.update(values.reshape(-1, 1))
+
+    def update(self, out: dict[str, Any]) -> None:
+        """Add one chunk's per-trial arrays (the keys of :func:`_chunk_outputs`)."""
+        n0 = self.scen.point_sets[0]
+        self.n_trials += out[f"ok{n0}"].shape[0]
+        for n in self.scen.point_sets:
+            actual, ok = out[f"actual{n}"], out[f"ok{n}"]
+            self._feed(f"actual{n}", actual)
+            self._feed(f"RP{n}", out[f"RP{n}"][ok])
+            for method in self.scen.methods:
+                key = (method, n)
+                success = out[f"{method}{n}.ok"]
+                smp = _method_samples(out[f"{method}{n}.pe"], actual, success)
+                for q, v in smp.items():
+                    self._feed(f"{method}{n}.{q}", v)
+                self.failed[key] = self.failed.get(key, 0) + int(np.sum(~success))
+                self.succeeded[key] = self.succeeded.get(key, 0) + int(np.sum(success))
+                self.its[key] = self.its.get(key, 0) + int(out[f"{method}{n}.its"][success].sum())
+
+    def _named(self, key: str, n: int) -> dict[str, Distribution | None]:
+        points = self.scen.points[n]
+        if key not in self.samples:
+            return {**dict.fromkeys(points), "all": None}
+        per, pooled = self.samples[key]
+        out: dict[str, Distribution | None] = dict(zip(points, per.describe(), strict=True))
+        out["all"] = pooled.describe()[0]
+        return out
+
+    def result(self, settings: dict[str, Any], seconds: float) -> StudyResult:
+        summary: dict[tuple[str, int], MethodSummary] = {}
+        for n in self.scen.point_sets:
+            for method in self.scen.methods:
+                key = (method, n)
+                ok = self.succeeded[key]
+                summary[key] = MethodSummary(
+                    method=method,
+                    n_points=n,
+                    n_trials=self.n_trials,
+                    n_failed=self.failed[key],
+                    failure_fraction=self.failed[key] / self.n_trials,
+                    mean_iterations=self.its[key] / ok if ok else 0.0,
+                    error=self._named(f"{method}{n}.error", n),
+                    relative_error_pct=self._named(f"{method}{n}.relative", n),
+                    AP=self._named(f"{method}{n}.AP", n),
+                )
+        return StudyResult(
+            n_trials=self.n_trials,
+            methods=self.scen.methods,
+            point_sets=self.scen.point_sets,
+            truth={},
+            trials={},
+            summary=summary,
+            RP={n: self._named(f"RP{n}", n) for n in self.scen.point_sets},
+            actual_error={n: self._named(f"actual{n}", n) for n in self.scen.point_sets},
+            settings=settings,
+            seconds=seconds,
+            points=dict(self.scen.points),
+        )
 
 
 def _settings(scen: _Scenario, chunk_size: int, solver: str) -> dict[str, Any]:
@@ -825,6 +828,125 @@ def _simulate_chunk(
     return X_M, actual, RP, measurable
 
 
+EXACT_TRIALS = 100_000
+"""Studies of up to this many trials keep every trial and report exact order statistics."""
+_PARALLEL_FROM = 20_000
+"""Trials from which ``workers=None`` uses every available core."""
+
+
+def _chunk_outputs(scen: _Scenario, draws: TrialDraws, keep: bool) -> dict[str, Any]:
+    """One chunk's per-trial arrays, keyed as :func:`_collect` reads them.
+
+    ``keep=False`` leaves out the estimated offsets and poses (a streamed study does not use them).
+    """
+    m = draws.delta.shape[0]
+    out: dict[str, Any] = {}
+    for n in scen.point_sets:
+        X_M, actual, RP, ok = _simulate_chunk(scen, n, draws)
+        out[f"actual{n}"] = actual
+        out[f"RP{n}"] = np.where(ok[:, None], RP, 0.0)
+        out[f"ok{n}"] = ok
+        X_n = scen.p_nominal[n]
+        # unmeasurable trials get a harmless stand-in so that one NaN cannot stop the batch
+        X_safe = np.where(ok[:, None, None], X_M, X_n)
+        T0 = fit_rigid_transforms(p_from=X_n, p_to=X_safe)
+        for method in scen.methods:
+            if method == "rigid":
+                T_tb = T0
+                th = np.zeros((m, len(_JOINTS)))
+                success = np.ones(m, dtype=bool)
+                its = np.zeros(m, dtype=np.int64)
+            else:
+                T_tb, th, success, its = _solve_joint_batch(
+                    scen.model, scen.q[n], X_safe, T0, scen.max_iter
+                )
+            success = success & ok
+            T_bt = _invert_rigid(T_tb)
+            pe = _positioning_error(T_bt, X_safe, X_n)
+            out[f"{method}{n}.pe"] = np.where(np.isfinite(pe) & ok[:, None], pe, 0.0)
+            out[f"{method}{n}.ok"] = success
+            out[f"{method}{n}.its"] = its
+            if keep:
+                out[f"{method}{n}.th"] = np.where(np.isfinite(th), th, 0.0)
+                out[f"{method}{n}.T"] = T_bt
+    return out
+
+
+def _chunk_from_states(
+    scen: _Scenario, keep: bool, states: list[dict[str, Any]], m: int
+) -> dict[str, Any]:
+    """A worker's chunk: the streams restored to ``states``, then :func:`_draw` and solve."""
+    streams = []
+    for st in states:
+        bg = getattr(np.random, st["bit_generator"])()
+        bg.state = st
+        streams.append(np.random.Generator(bg))
+    return _chunk_outputs(scen, _draw(streams, scen, m), keep)
+
+
+_ADVANCEABLE = ("PCG64", "PCG64DXSM")
+"""Bit generators whose ``advance(k)`` is exactly ``k`` 64-bit draws (one per ``random()``)."""
+
+
+def _skip(streams: Sequence[np.random.Generator], scen: _Scenario, m: int) -> None:
+    """Advance every stream past ``m`` trials exactly as :func:`_draw` does, with less work.
+
+    Uniform draws take one 64-bit word each, so those streams jump (``advance``); the normal
+    streams (a rejection sampler: a variable count) are drawn and dropped. Any other noise model
+    or bit generator: a full :func:`_draw`.
+    """
+    k = scen.magnitudes.size
+    jumps = {_STREAM_SIGNS: m * k, _STREAM_PLACEMENT: 6 * m}
+    if scen.random_magnitudes:
+        jumps[_STREAM_MAGNITUDES] = m * k
+    normals: dict[int, int] = {}
+    for n in scen.point_sets:
+        s, size = _STREAM_NOISE[n], m * n * scen.cycles
+        if isinstance(scen.noise, PaperNoise):
+            normals[s], jumps[s + 1], jumps[s + 2] = size, size, size
+        elif isinstance(scen.noise, IsotropicNoise):
+            normals[s] = 3 * size
+        else:
+            normals = {}
+            break
+    else:
+        if all(type(g.bit_generator).__name__ in _ADVANCEABLE for g in streams):
+            for i, count in jumps.items():
+                streams[i].bit_generator.advance(count)  # type: ignore[attr-defined]
+            for i, count in normals.items():
+                for done in range(0, count, 1 << 20):
+                    streams[i].standard_normal(min(1 << 20, count - done))
+            return
+    _draw(streams, scen, m)
+
+
+def _chunks(
+    scen: _Scenario, streams: list[np.random.Generator], sizes: list[int], keep: bool, workers: int
+) -> Iterator[dict[str, Any]]:
+    """Each chunk's outputs in order, on ``workers`` processes; the same whatever ``workers``."""
+    if workers == 1:
+        for m in sizes:
+            yield _chunk_outputs(scen, _draw(streams, scen, m), keep)
+        return
+
+    def items() -> Iterator[tuple[list[dict[str, Any]], int]]:
+        for m in sizes:
+            yield [dict(g.bit_generator.state) for g in streams], m
+            _skip(streams, scen, m)
+
+    from robacc.studies._parallel import ordered_map
+
+    yield from ordered_map(_chunk_from_states, (scen, keep), items(), workers=workers)
+
+
+def _workers(workers: int | None, n_trials: int, n_chunks: int) -> int:
+    if workers is None:
+        from robacc.studies._parallel import available_cores
+
+        return 1 if n_trials < _PARALLEL_FROM else max(1, min(available_cores(), n_chunks))
+    return min(_check_int("workers", workers, 1), n_chunks)
+
+
 def run_study(
     *,
     n_trials: int,
@@ -841,6 +963,8 @@ def run_study(
     chunk_size: int = 5000,
     max_iter: int = 50,
     progress: ProgressCallback | None = None,
+    workers: int | None = None,
+    exact_trials: int = EXACT_TRIALS,
 ) -> StudyResult:
     """Monte-Carlo study of the positioning-error estimate, all trials of a chunk at once.
 
@@ -850,7 +974,7 @@ def run_study(
         Number of trials, >= 2.
     rng : numpy.random.Generator
         Split into independent streams (module docstring); trial k's inputs do not depend on
-        ``n_trials``, ``chunk_size``, ``methods`` or the other point set.
+        ``n_trials``, ``chunk_size``, ``workers``, ``methods`` or the other point set.
     methods : sequence of {"joint", "rigid"}
     point_sets : sequence of {5, 9}
         ISO 9283 point sets (P1..P5, P1..P9); each trial's robot and placement are shared by both.
@@ -870,12 +994,22 @@ def run_study(
     cycles : int
         Shots per point and trial, >= 2.
     chunk_size : int
-        Trials solved at once (memory: about 30 kB per trial and point set; the default peaks
-        at about 400 MB resident for both point sets).
+        Trials solved at once (memory: about 30 kB per trial and point set, per worker).
     max_iter : int
         Accepted Levenberg-Marquardt steps per trial before it counts as not converged.
     progress : callable (done, total) -> None, optional
         Called after each chunk with the number of trials done.
+    workers : int, optional
+        Processes that solve chunks (>= 1); default every available core from 20 000 trials on,
+        else 1. The results do not depend on it: each chunk gets exactly the draws it gets in
+        one process, and the chunks are gathered in order.
+    exact_trials : int
+        Up to this many trials (default 100 000) the result keeps every trial (``truth``,
+        ``trials``) and its intervals are exact order statistics. Beyond, the trials are not
+        kept (``truth`` and ``trials`` are empty) and the summaries are streamed in memory
+        independent of ``n_trials``: exact mean and sd, coverage intervals from histograms with
+        a guaranteed error bound per distribution (:class:`~robacc.studies.statistics.StreamingSample`,
+        ``Distribution.bounds``).
 
     Returns
     -------
@@ -884,6 +1018,7 @@ def run_study(
     t_start = time.perf_counter()
     n_trials = _check_int("n_trials", n_trials, 2)
     chunk_size = _check_int("chunk_size", chunk_size, 1)
+    exact_trials = _check_int("exact_trials", exact_trials, 0)
     if progress is not None and not callable(progress):
         raise EstimationError(f"Expected progress to be callable or None, got {progress!r}")
     scen = _scenario(
@@ -899,47 +1034,30 @@ def run_study(
         max_iter=max_iter,
     )
     streams = _streams(rng)
+    sizes = [min(chunk_size, n_trials - k) for k in range(0, n_trials, chunk_size)]
+    n_workers = _workers(workers, n_trials, len(sizes))
+    keep = n_trials <= exact_trials
+    settings = _settings(scen, chunk_size, "batched LM")
     acc: dict[str, list[Any]] = {}
-
-    def push(key: str, value: Any) -> None:
-        acc.setdefault(key, []).append(value)
-
+    streamed = None if keep else _StreamedSummary(scen)
     done = 0
-    while done < n_trials:
-        m = min(chunk_size, n_trials - done)
-        draws = _draw(streams, scen, m)
-        for n in scen.point_sets:
-            X_M, actual, RP, ok = _simulate_chunk(scen, n, draws)
-            push(f"actual{n}", actual)
-            push(f"RP{n}", np.where(ok[:, None], RP, 0.0))
-            push(f"ok{n}", ok)
-            X_n = scen.p_nominal[n]
-            # unmeasurable trials get a harmless stand-in so that one NaN cannot stop the batch
-            X_safe = np.where(ok[:, None, None], X_M, X_n)
-            T0 = fit_rigid_transforms(p_from=X_n, p_to=X_safe)
-            for method in scen.methods:
-                if method == "rigid":
-                    T_tb = T0
-                    th = np.zeros((m, len(_JOINTS)))
-                    success = np.ones(m, dtype=bool)
-                    its = np.zeros(m, dtype=np.int64)
-                else:
-                    T_tb, th, success, its = _solve_joint_batch(
-                        scen.model, scen.q[n], X_safe, T0, scen.max_iter
-                    )
-                success = success & ok
-                T_bt = _invert_rigid(T_tb)
-                pe = _positioning_error(T_bt, X_safe, X_n)
-                pe = np.where(np.isfinite(pe) & ok[:, None], pe, 0.0)
-                push(f"{method}{n}.pe", pe)
-                push(f"{method}{n}.th", np.where(np.isfinite(th), th, 0.0))
-                push(f"{method}{n}.T", T_bt)
-                push(f"{method}{n}.ok", success)
-                push(f"{method}{n}.its", its)
-        done += m
+    for out in _chunks(scen, streams, sizes, keep, n_workers):
+        if streamed is None:
+            for key, value in out.items():
+                acc.setdefault(key, []).append(value)
+        else:
+            streamed.update(out)
+        done += out[f"ok{scen.point_sets[0]}"].shape[0]
         if progress is not None:
             progress(done, n_trials)
-    return _collect(scen, acc, _settings(scen, chunk_size, "batched LM"), t_start)
+    if streamed is None:
+        return _collect(scen, acc, settings, t_start)
+    settings["statistics"] = (
+        f"streamed beyond {exact_trials} trials: exact mean and sd; coverage intervals from "
+        f"{STREAM_BINS}-bin histograms, each endpoint within its bound_* of the exact order "
+        "statistic (guaranteed)"
+    )
+    return streamed.result(settings, time.perf_counter() - t_start)
 
 
 def _collect(
@@ -1243,7 +1361,7 @@ def study_to_dict(result: StudyResult) -> dict[str, Any]:
                 "AP_mm": _dists(s.AP, 1e3),
             }
         sets[str(n)] = {
-            "points": list(result.truth[n].points),
+            "points": list(result.points[n]),
             "actual_error_mm": _dists(result.actual_error[n], 1e3),
             "RP_mm": _dists(result.RP[n], 1e3),
             "methods": methods,
@@ -1273,6 +1391,9 @@ def summary_text(result: StudyResult) -> str:
         f"{'points':>6s} {'method':<7s} {'failed':>7s} {'quantity':<22s} {'mean':>9s} {'sd':>9s} "
         f"{'95 % sym.':>19s} {'95 % shortest':>19s}",
     ]
+    streamed = "statistics" in result.settings
+    if streamed:
+        lines[-1] += f" {'bound sym./shortest':>19s}"
 
     def row(n: int, method: str, failed: str, label: str, d: Distribution | None, k: float) -> None:
         if d is None:
@@ -1284,6 +1405,8 @@ def summary_text(result: StudyResult) -> str:
             f"{n:6d} {method:<7s} {failed:>7s} {label:<22s} {d.mean * k:9.4f} {d.sd * k:9.4f} "
             f"[{lo * k:8.4f},{hi * k:8.4f}] [{slo * k:8.4f},{shi * k:8.4f}]"
         )
+        if d.bounds is not None:
+            lines[-1] += f" {d.bounds[0] * k:9.2g}/{d.bounds[1] * k:<9.2g}"
 
     for n in result.point_sets:
         row(n, "-", "-", "actual error mm", result.actual_error[n]["all"], 1e3)
@@ -1294,6 +1417,8 @@ def summary_text(result: StudyResult) -> str:
             row(n, method, failed, "estimation error mm", s.error["all"], 1e3)
             row(n, method, failed, "relative error %", s.relative_error_pct["all"], 1.0)
             row(n, method, failed, "AP mm", s.AP["all"], 1e3)
+    if streamed:
+        lines += ["", f"intervals {result.settings['statistics']}"]
     return "\n".join(lines)
 
 
