@@ -531,7 +531,7 @@ def _edit(key_path, value):
     [
         (_edit(["predictor"], ...), ["'predictor'", "older robacc", "re-run robacc calibrate"]),
         (_edit(["predictor"], [1, 2]), ["'predictor'", "JSON object"]),
-        (_edit(["predictor", "format"], 2), ["predictor.format", "expected format 1, got 2"]),
+        (_edit(["predictor", "format"], 3), ["predictor.format", "expected format 1 or 2, got 3"]),
         (_edit(["predictor", "n_joints"], 7), ["predictor.n_joints", "expected 6"]),
         (_edit(["predictor", "convention"], "mdh"), ["predictor.convention", "'dh'"]),
         (_edit(["predictor", "joint_terms"], ...), ["predictor.joint_terms", "missing key"]),
@@ -698,5 +698,5 @@ def test_closed_loop_recovers_parallel_axis_beta(ur10):
     assert max(s["rms_mm"] for s in res.train.values()) < 1e-6
     plain = calibrate(ur10, train, probe0=(0.0, 0.0, 0.109))
     assert min(s["rms_mm"] for s in plain.train.values()) > 0.01
-    with pytest.raises(Exception, match="cannot carry"):
-        _ = res.predictor
+    assert res.predictor.beta == res.beta  # the hand-off carries it (tests/test_parallel_axes.py)
+    assert plain.beta is None and plain.predictor.beta is None

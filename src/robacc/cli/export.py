@@ -42,6 +42,13 @@ def run(args: argparse.Namespace) -> int:
         text = render(model, predictor=predictor)
     write_text_atomic(out, text)
     say(f"wrote {out}: {model.name} ({args.format}, calibrated geometry and tool of model.toml)")
+    if predictor.beta:
+        where = "in the joint origins" if args.format == "urdf" else "column beta_deg"
+        say(
+            "carried: Hayati's parallel-axis beta of rows "
+            + ", ".join(str(i) for i in predictor.beta)
+            + f" ({where})"
+        )
     lost = urdf_not_carried(predictor)
     if lost:
         say(f"not carried by {args.format} (apply on top; calibration.json 'predictor'):")

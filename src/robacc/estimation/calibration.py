@@ -300,24 +300,15 @@ class CalibrationResult:
 
     @property
     def predictor(self) -> Predictor:
-        """The calibrated predictor alone (what ``calibration.json`` and ``model.toml`` hold).
-
-        Raises
-        ------
-        EstimationError
-            With parallel-axis parameters: the calibration files cannot carry them yet.
-        """
-        if self.beta:
-            raise EstimationError(
-                "Expected a calibration without parallel-axis beta: calibration.json and "
-                "model.toml cannot carry it yet (predict with the result itself)"
-            )
+        """The calibrated predictor alone (what ``calibration.json`` and ``model.toml`` hold),
+        with the parallel-axis ``beta`` when fitted."""
         return Predictor(
             model=self.model,
             nominal=self.nominal,
             terms=self.terms,
             coefficients=self.compliance,
             base_tilt=self.base_tilt,
+            beta=self.beta,
         )
 
 
@@ -651,8 +642,9 @@ def calibrate(
         Also estimate Hayati's parallel-axis parameter ``beta_i`` (a tilt about the link's y
         axis, ``Ry(beta_i)`` after row i) of every row whose consecutive joint axes are nominally
         parallel (:func:`robacc.kinematics.predictor.parallel_rows`; UR10: rows 2, 3). Its ``d_i``
-        is then a gauge the rank test drops, as without. The calibration files cannot carry beta
-        yet: such a result predicts in memory only.
+        is then a gauge the rank test drops, as without. ``model.toml`` and ``calibration.json``
+        carry beta (:func:`robacc.io.calibration_file.write_calibration`); a model without
+        parallel rows fits none (``result.beta`` is None).
     chunk_rows : int
         Points per chunk of the normal equations (memory ~ ``chunk_rows`` x parameters; the
         result does not depend on it beyond rounding).

@@ -14,8 +14,14 @@ from robacc.estimation.calibration import (
     CalibrationResult,
 )
 from robacc.kinematics.model import RobotModel
-from robacc.kinematics.predictor import GRAVITY, JointTerms, Predictor, gravity_moments, term_basis
-from robacc.units import with_units
+from robacc.kinematics.predictor import (
+    GRAVITY,
+    JointTerms,
+    Predictor,
+    gravity_moments,
+    parameters_with_units,
+    term_basis,
+)
 
 
 def _stats_only(stats: Mapping[str, Any]) -> dict[str, Any]:
@@ -23,7 +29,13 @@ def _stats_only(stats: Mapping[str, Any]) -> dict[str, Any]:
 
 
 PREDICTOR_FORMAT = 1
-"""Version of the ``predictor`` section of ``calibration.json`` (:func:`predictor_document`)."""
+"""Version of the ``predictor`` section of ``calibration.json`` (:func:`predictor_document`)
+without parallel-axis parameters."""
+
+PREDICTOR_FORMAT_BETA = 2
+"""Version of a ``predictor`` section with Hayati's parallel-axis ``beta`` (``parallel_axes``):
+written only then, so that a robacc that cannot evaluate beta refuses the file instead of
+predicting without it; files without beta stay format 1 and read everywhere."""
 
 
 _TERM_UNITS = {"gravity": "rad/(N m)", "sin": "rad", "cos": "rad"}
@@ -50,14 +62,20 @@ def predictor_document(predictor: Predictor) -> dict[str, Any]:
             predictor.terms.names, predictor.terms.joints, predictor.terms.kinds, coef, strict=True
         )
     ]
-    return {
-        "format": PREDICTOR_FORMAT,
+    doc: dict[str, Any] = {
+        "format": PREDICTOR_FORMAT_BETA if predictor.beta else PREDICTOR_FORMAT,
         "units": "SI: lengths m, angles rad, masses kg, gravity m/s^2; coefficients in their unit",
         "formula": (
             "p_base = R(t_x M_x(q), t_y M_y(q), 0) FK_model.toml(q + sum_i coefficient_i "
             "basis_i(q) e_joint_i) (robacc.kinematics.predictor.Predictor.predict_base); basis: the gravity "
             "torque about the joint [N m] or sin/cos of its angle; M: the arm's gravity moment "
             "about the base x, y axes [N m]; torques and moments from the nominal model"
+            + (
+                "; FK with Ry(beta_i) after DH row i for the rows of parallel_axes "
+                "(robacc.kinematics.predictor.chain_with_beta)"
+                if predictor.beta
+                else ""
+            )
         ),
         "n_joints": nom.n_joints,
         "convention": nom.convention,
@@ -70,18 +88,32 @@ def predictor_document(predictor: Predictor) -> dict[str, Any]:
         "nominal_masses_kg": [float(m) if math.isfinite(m) else None for m in nom.masses],
         "gravity_m_per_s2": GRAVITY,
     }
+    if predictor.beta:
+        # also in model.toml (beta of the joint tables): load_calibration checks they agree
+        doc["parallel_axes"] = [
+            {"row": int(i), "beta_rad": float(b)} for i, b in predictor.beta.items()
+        ]
+    return doc
 
 
 def calibration_document(
-    result: CalibrationResult, validation: Mapping[str, Mapping[str, Any]]
+    result: CalibrationResult,
+    validation: Mapping[str, Mapping[str, Any]],
+    *,
+    protocols: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The ``calibration.json`` content (see docs/formats.md)."""
-    return {
+    """The ``calibration.json`` content (see docs/formats.md).
+
+    ``protocols`` (JSON-ready: how every held-out number was obtained, and the within-series
+    hold-out's results, :func:`robacc.estimation.protocols.holdout_document`) is recorded when
+    given.
+    """
+    doc = {
         "robot": result.model.name,
         "train": {k: _stats_only(v) for k, v in result.train.items()},
         "test": {k: _stats_only(v) for k, v in validation.items()},
-        "parameters": with_units(result.parameters),
-        "std_errors": with_units(result.std_errors),
+        "parameters": parameters_with_units(result.parameters),
+        "std_errors": parameters_with_units(result.std_errors),
         "dropped": list(result.dropped),
         # what the data cannot see, how it was set and why (CalibrationResult.unobservable)
         "unobservable": [dict(u) for u in result.unobservable],
@@ -94,6 +126,9 @@ def calibration_document(
         "iterations": result.iterations,
         "predictor": predictor_document(result.predictor),
     }
+    if protocols:
+        doc["protocols"] = dict(protocols)
+    return doc
 
 
 def write_calibration(
@@ -102,11 +137,14 @@ def write_calibration(
     out_dir: str | Path,
     *,
     model_only: Mapping[str, Mapping[str, Any]] | None = None,
+    protocols: Mapping[str, Any] | None = None,
 ) -> list[Path]:
     """Write ``out_dir/model.toml`` and ``out_dir/calibration.json``; returns the paths.
 
-    ``model_only`` (test statistics of the model file alone, without compliance) is recorded in
-    the JSON when given.
+    ``model_only`` (test statistics of the model file's DH rows alone, without the deflection
+    terms, tilt and beta) and ``protocols`` (see :func:`calibration_document`) are recorded in the
+    JSON when given. Parallel-axis ``beta`` goes into both files (model.toml: ``beta`` of the
+    joint tables; calibration.json: ``predictor.parallel_axes``).
     """
     from robacc.io.atomic import check_output_dir, check_output_file, write_text_atomic
     from robacc.io.model_file import model_to_toml
@@ -119,21 +157,32 @@ def write_calibration(
     check_output_file(model_path)
     check_output_file(json_path)
     out.mkdir(parents=True, exist_ok=True)
-    model_text = model_to_toml(result.model)
-    doc = calibration_document(result, validation)
+    model_text = model_to_toml(result.model, beta=result.beta)
+    doc = calibration_document(result, validation, protocols=protocols)
     # ties the pair: an interrupted run, or a model.toml of another run, fails load_calibration
     doc["model_sha256"] = model_sha256(model_text)
     write_text_atomic(model_path, model_text)
+    notes = []
     if result.compliance is not None or result.base_tilt is not None:
         extra = list(result.terms.names) + (
             ["tilt_x", "tilt_y"] if result.base_tilt is not None else []
         )
-        doc["notes"] = [
+        notes.append(
             "model.toml holds the calibrated geometry and probe; the model-file format has no "
             f"joint deflection terms, so {', '.join(extra)} (in parameters) apply on "
             "top of it: 'predictor' holds them (robacc.io.calibration_file.load_calibration; "
             "robacc assess --calibration DIR)"
-        ]
+        )
+    if result.beta:
+        notes.append(
+            "model.toml carries the parallel-axis beta of rows "
+            + ", ".join(str(i) for i in result.beta)
+            + " (beta of those joint tables; predictor.parallel_axes here): a reader of the DH "
+            "rows alone (robacc --robot DIR/model.toml) does not evaluate it; "
+            "load_calibration and --calibration DIR do"
+        )
+    if notes:
+        doc["notes"] = notes
         if model_only:
             doc["test_model_file_only"] = {k: _stats_only(v) for k, v in model_only.items()}
     write_text_atomic(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
@@ -203,7 +252,7 @@ def load_calibration(directory: str | Path) -> Predictor:
         ``robacc calibrate``).
     """
     from robacc.errors import ModelFileError
-    from robacc.io.model_file import parse_model
+    from robacc.io.model_file import parse_model_beta
 
     d = Path(directory)
     if not d.is_dir():
@@ -214,11 +263,12 @@ def load_calibration(directory: str | Path) -> Predictor:
         )
     model_path, json_path = d / "model.toml", d / "calibration.json"
     model_text, json_text = _read_calibration_texts(model_path, json_path)
-    model = parse_model(model_text, source=str(model_path))
+    model, beta = parse_model_beta(model_text, source=str(model_path))
     src = str(json_path)
     doc = _calibration_json(json_text, model_text, model_path, src)
     pred = _predictor_section(doc, src)
     nj = _check_predictor_header(pred, model, model_path, src)
+    _check_parallel_axes(pred, beta, model_path, src)
     rows = _nominal_rows(pred, nj, src)
     masses = _nominal_masses(pred, nj, src)
     _check_gravity(pred, src)
@@ -241,6 +291,7 @@ def load_calibration(directory: str | Path) -> Predictor:
         terms=JointTerms(joints=tuple(joints), kinds=tuple(kinds)),
         coefficients=np.array(coef) if coef else None,
         base_tilt=tilt,
+        beta=beta,
         source=str(d),
     )
     _check_plausible(predictor, src)
@@ -334,10 +385,10 @@ def _check_predictor_header(
     from robacc.errors import ModelFileError
 
     fmt = _json_int(_pred_get(pred, "format", src), path=src, key="predictor.format")
-    if fmt != PREDICTOR_FORMAT:
+    if fmt not in (PREDICTOR_FORMAT, PREDICTOR_FORMAT_BETA):
         raise ModelFileError(
-            f"expected format {PREDICTOR_FORMAT}, got {fmt} (written by another robacc version; "
-            "re-run robacc calibrate)",
+            f"expected format {PREDICTOR_FORMAT} or {PREDICTOR_FORMAT_BETA}, got {fmt} (written "
+            "by another robacc version; re-run robacc calibrate)",
             path=src,
             key="predictor.format",
         )
@@ -356,6 +407,47 @@ def _check_predictor_header(
             key="predictor.convention",
         )
     return nj
+
+
+def _check_parallel_axes(
+    pred: dict[str, Any], beta: Mapping[int, float] | None, model_path: Path, src: str
+) -> None:
+    """``predictor.parallel_axes`` (format 2; absent in format 1) must be model.toml's beta."""
+    from robacc.errors import ModelFileError
+
+    key = "predictor.parallel_axes"
+    listed: dict[int, float] = {}
+    if pred.get("format") == PREDICTOR_FORMAT_BETA:
+        doc = _pred_get(pred, "parallel_axes", src)
+        if not isinstance(doc, list) or not doc:
+            raise ModelFileError("expected a non-empty list (format 2)", path=src, key=key)
+        for i, entry in enumerate(doc):
+            where = f"{key}[{i}]"
+            if not isinstance(entry, dict) or not {"row", "beta_rad"} <= set(entry):
+                raise ModelFileError("expected {row, beta_rad}", path=src, key=where)
+            row = _json_int(entry["row"], path=src, key=f"{where}.row")
+            listed[row] = _json_number(entry["beta_rad"], path=src, key=f"{where}.beta_rad")
+    elif "parallel_axes" in pred:
+        raise ModelFileError(
+            f"parallel_axes needs format {PREDICTOR_FORMAT_BETA}, got format {pred.get('format')}",
+            path=src,
+            key=key,
+        )
+    own = dict(beta or {})
+    agree = set(own) == set(listed) and all(abs(own[i] - listed[i]) <= 1e-12 for i in own)
+    if not agree:
+        raise ModelFileError(
+            f"expected the parallel-axis beta of {model_path.name} "
+            f"({_beta_words(own)}), got {_beta_words(listed)}: the files disagree",
+            path=src,
+            key=key,
+        )
+
+
+def _beta_words(beta: Mapping[int, float]) -> str:
+    if not beta:
+        return "none"
+    return ", ".join(f"beta{i} = {b:.6g} rad" for i, b in sorted(beta.items()))
 
 
 def _nominal_rows(pred: dict[str, Any], nj: int, src: str) -> np.ndarray:

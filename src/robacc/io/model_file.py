@@ -17,6 +17,7 @@ from robacc.kinematics.model import (
     Deviations,
     RobotModel,
 )
+from robacc.kinematics.predictor import MAX_BETA_RAD
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 
@@ -137,7 +138,24 @@ def _read_text(path: Path) -> str:
 
 
 def parse_model(text: str, *, source: str = "<model>") -> RobotModel:
-    """Parse the TOML text of a model file (format in docs/formats.md); converts to SI."""
+    """Parse the TOML text of a model file (format in docs/formats.md); converts to SI.
+
+    A joint's ``beta`` (Hayati's parallel-axis parameter of a calibration) is checked but not part
+    of a :class:`RobotModel` (its DH rows): :func:`parse_model_beta` returns it, and
+    :func:`robacc.io.calibration_file.load_calibration` evaluates it.
+    """
+    return parse_model_beta(text, source=source)[0]
+
+
+def parse_model_beta(
+    text: str, *, source: str = "<model>"
+) -> tuple[RobotModel, dict[int, float] | None]:
+    """:func:`parse_model` and the joints' parallel-axis ``beta`` [rad] by 1-based row (or None).
+
+    ``beta`` of joint table i (in ``angle_unit``) is Hayati's ``Ry(beta_i)`` after DH row i
+    (:func:`robacc.kinematics.predictor.chain_with_beta`), written by ``robacc calibrate
+    --parallel-axes``; files without it read as before.
+    """
     doc = _toml(text, source)
     known = {"name", "convention", "length_unit", "angle_unit", "joints", "tool", "source"}
     unknown = sorted(set(doc) - known)
@@ -167,11 +185,12 @@ def parse_model(text: str, *, source: str = "<model>") -> RobotModel:
             key="joints",
         )
     rows, limits, masses = [], [], []
+    beta: dict[int, float] = {}
     for i, joint in enumerate(joints):
         where = f"joints[{i}]"
         if not isinstance(joint, dict):
             raise ModelFileError("expected a table", path=source, key=where)
-        extra = sorted(set(joint) - {"theta_offset", "d", "a", "alpha", "limits", "mass"})
+        extra = sorted(set(joint) - {"theta_offset", "d", "a", "alpha", "limits", "mass", "beta"})
         if extra:
             raise ModelFileError(
                 f"unknown key {extra[0]!r}", path=source, key=f"{where}.{extra[0]}"
@@ -208,6 +227,10 @@ def parse_model(text: str, *, source: str = "<model>") -> RobotModel:
                     f"expected a mass >= 0 kg, got {m!r}", path=source, key=f"{where}.mass"
                 )
         masses.append(math.nan if m is None else m)
+        if "beta" in joint:
+            beta[i + 1] = _number(
+                joint["beta"], source=source, key=f"{where}.beta", scale=au, max_abs=MAX_BETA_RAD
+            )
     tool_doc = doc.get("tool", {"theta": 0.0, "d": 0.0, "a": 0.0, "alpha": 0.0})
     if not isinstance(tool_doc, dict):
         raise ModelFileError("expected a table", path=source, key="tool")
@@ -222,7 +245,7 @@ def parse_model(text: str, *, source: str = "<model>") -> RobotModel:
         tool.append(
             _number(tool_doc[k], source=source, key=f"tool.{k}", scale=scale, max_abs=bound)
         )
-    return RobotModel(
+    model = RobotModel(
         name=name,
         dh=np.array(rows),
         tool=np.array(tool),
@@ -230,6 +253,7 @@ def parse_model(text: str, *, source: str = "<model>") -> RobotModel:
         limits=np.array(limits),
         masses=np.array(masses),
     )
+    return model, (beta or None)
 
 
 def _fmt(x: float) -> str:
@@ -238,8 +262,24 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def model_to_toml(model: RobotModel, *, length_unit: str = "mm", angle_unit: str = "deg") -> str:
-    """TOML text of a model file, in the given units (exact round trip through :func:`parse_model`)."""
+def model_to_toml(
+    model: RobotModel,
+    *,
+    length_unit: str = "mm",
+    angle_unit: str = "deg",
+    beta: Mapping[int, float] | None = None,
+) -> str:
+    """TOML text of a model file, in the given units (exact round trip through :func:`parse_model`).
+
+    ``beta`` (Hayati's parallel-axis parameters [rad] by 1-based row, a calibration's) is written
+    as ``beta`` of those joints' tables (:func:`parse_model_beta` reads it back).
+    """
+    beta = dict(beta or {})
+    bad = sorted(k for k in beta if not 1 <= k <= model.n_joints)
+    if bad:
+        raise ModelFileError(
+            f"expected beta rows between 1 and {model.n_joints}, got {bad[0]}", path="<model>"
+        )
     lu = _LENGTH_UNITS[length_unit]
     au = _ANGLE_UNITS[angle_unit]
     name = model.name.replace("\\", "\\\\").replace('"', '\\"')
@@ -250,7 +290,9 @@ def model_to_toml(model: RobotModel, *, length_unit: str = "mm", angle_unit: str
         f'angle_unit = "{angle_unit}"',
     ]
     assert model.masses is not None
-    for row, lim, mass in zip(model.dh, model.joint_limits, model.masses, strict=True):
+    for i, (row, lim, mass) in enumerate(
+        zip(model.dh, model.joint_limits, model.masses, strict=True), start=1
+    ):
         lines += [
             "",
             "[[joints]]",
@@ -263,6 +305,8 @@ def model_to_toml(model: RobotModel, *, length_unit: str = "mm", angle_unit: str
             lines.append(f"limits = [{_fmt(lim[0] / au)}, {_fmt(lim[1] / au)}]")
         if np.isfinite(mass):
             lines.append(f"mass = {_fmt(mass)}")
+        if i in beta:
+            lines.append(f"beta = {_fmt(beta[i] / au)}")
     t = model.tool
     lines += [
         "",
@@ -276,11 +320,14 @@ def model_to_toml(model: RobotModel, *, length_unit: str = "mm", angle_unit: str
     return "\n".join(lines)
 
 
-def save_model(model: RobotModel, path: str | Path, **units: str) -> None:
-    """Write a model file atomically (see :func:`model_to_toml` for ``units``)."""
+def save_model(
+    model: RobotModel, path: str | Path, *, length_unit: str = "mm", angle_unit: str = "deg"
+) -> None:
+    """Write a model file atomically (see :func:`model_to_toml` for the units)."""
     from robacc.io.atomic import write_text_atomic
 
-    write_text_atomic(Path(path), model_to_toml(model, **units))
+    text = model_to_toml(model, length_unit=length_unit, angle_unit=angle_unit)
+    write_text_atomic(Path(path), text)
 
 
 def parse_deviations(

@@ -3,7 +3,8 @@ and a mounting tilt under the arm's gravity moment."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -279,6 +280,9 @@ class Predictor:
     beta: dict[int, float] | None = None
     source: str = ""
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "beta", check_beta(self.beta, self.model.n_joints))
+
     def predict_base(self, q: ArrayLike) -> FloatArray:
         """Probe positions ``(n, 3)`` [m] in the base frame for joints ``q (n, n_joints)`` [rad]."""
         q = np.asarray(q, dtype=float)
@@ -342,12 +346,67 @@ class Predictor:
             values = dict(zip(names, self.coefficients.tolist(), strict=True))
         if self.base_tilt is not None:
             values.update({"tilt_x": float(self.base_tilt[0]), "tilt_y": float(self.base_tilt[1])})
+        beta = {f"beta{i}": b for i, b in (self.beta or {}).items()}
         return {
             "source": self.source,
             "predictor": self.describe(),
-            "terms": names + (["tilt_x", "tilt_y"] if self.base_tilt is not None else []),
-            "coefficients": with_units(values),
+            "terms": names
+            + (["tilt_x", "tilt_y"] if self.base_tilt is not None else [])
+            + list(beta),
+            "coefficients": parameters_with_units({**values, **beta}),
         }
+
+
+def parameters_with_units(parameters: dict[str, float]) -> dict[str, float]:
+    """:func:`robacc.units.with_units`, with Hayati's ``beta<i>`` [rad] as ``beta<i>_deg``.
+
+    (``with_units`` would label them ``_mm``: it knows only the DH, probe, compliance, harmonic
+    and tilt names.)
+    """
+    plain = {k: v for k, v in parameters.items() if not _is_beta_name(k)}
+    out = with_units(plain)
+    out.update({f"{k}_deg": math.degrees(v) for k, v in parameters.items() if _is_beta_name(k)})
+    return out
+
+
+def _is_beta_name(name: str) -> bool:
+    return name.startswith("beta") and name[4:].isdigit()
+
+
+def check_beta(beta: Mapping[int, float] | None, n_joints: int) -> dict[int, float] | None:
+    """Hayati's parameters as a plain ``{row: beta [rad]}`` in row order, or None when empty.
+
+    Raises
+    ------
+    EstimationError
+        A row outside ``1..n_joints`` (``Ry(beta_i)`` follows joint row i; the tool row has
+        none) or a non-finite or implausible angle (beyond 0.1 rad: no parallel-axis tilt).
+    """
+    if not beta:
+        return None
+    out: dict[int, float] = {}
+    for row in sorted(beta):
+        value = beta[row]
+        if (
+            isinstance(row, bool)
+            or not isinstance(row, int | np.integer)
+            or not (1 <= row <= n_joints)
+        ):
+            raise EstimationError(
+                f"Expected parallel-axis beta rows between 1 and {n_joints}, got {row!r}"
+            )
+        v = float(value)
+        if not (math.isfinite(v) and abs(v) <= MAX_BETA_RAD):
+            raise EstimationError(
+                f"Expected a finite parallel-axis beta{row} within {MAX_BETA_RAD} rad, got {v!r}"
+            )
+        out[int(row)] = v
+    return out
+
+
+MAX_BETA_RAD = 0.1
+"""Largest accepted |beta_i| [rad] (5.7 deg): Hayati's parameter is a small tilt of a nominally
+parallel axis (the UR10's are a few 1e-4 rad); more is another robot, not a calibration."""
 
 
 def _positions(
