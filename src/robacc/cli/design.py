@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from robacc.estimation.density import CoverageMetric
+    from robacc.estimation.residual_model import ResidualModel
     from robacc.kinematics.model import RobotModel
 
 
@@ -78,3 +80,197 @@ def cli_design(model: RobotModel, args: argparse.Namespace, say: Callable[[str],
     if getattr(args, "output", None):
         say(f"wrote {args.output}")
     return 0
+
+
+def cli_density(model: RobotModel, args: argparse.Namespace, say: Callable[[str], None]) -> int:
+    """``robacc plan --design density``: cover a work region for the residual model (docs/design.md).
+
+    Uses ``args.region_box_mm`` (``"xmin,xmax,ymin,ymax,zmin,zmax"``) or ``args.targets`` (a Poses
+    CSV), ``args.coverage``, ``args.residual_model`` / ``args.length_scales``, ``args.rpy_deg``,
+    ``args.region_step_mm``, ``args.branch``, ``args.time_per_pose_s``, ``args.seed`` and
+    ``args.output``. Points are named ``C0001..``.
+    """
+    import numpy as np
+
+    from robacc.errors import EstimationError
+    from robacc.estimation import density
+
+    box = getattr(args, "region_box_mm", None)
+    targets = getattr(args, "targets", None)
+    if (box is None) == (targets is None):
+        raise EstimationError(
+            "--design density needs a work region: --region-box-mm or --targets (one of them)"
+        )
+    _check_density_outputs(args)
+    metric = _metric(args, model.n_joints)
+    radius = density.DEFAULT_COVERAGE if args.coverage is None else float(args.coverage)
+    rng = np.random.default_rng(np.random.SeedSequence(int(getattr(args, "seed", 0) or 0)))
+    if box is not None:
+        lo, hi = _parse_box(box)
+        rpy_deg = (180.0, 0.0, 0.0) if args.rpy_deg is None else tuple(args.rpy_deg)
+        step = None if args.region_step_mm is None else args.region_step_mm * 1e-3
+        design = density.design_for_box(
+            model, lo, hi, rpy=np.deg2rad(rpy_deg), step=step, radius=radius, metric=metric,
+            branch=args.branch, rng=rng,
+        )  # fmt: skip
+        assert design.step is not None
+        where = (
+            f"the TCP box x {lo[0] * 1e3:.1f}..{hi[0] * 1e3:.1f}, y {lo[1] * 1e3:.1f}.."
+            f"{hi[1] * 1e3:.1f}, z {lo[2] * 1e3:.1f}..{hi[2] * 1e3:.1f} mm, tool RPY "
+            f"{', '.join(f'{v:g}' for v in rpy_deg)} deg, grid step {design.step * 1e3:.1f} mm"
+        )
+    else:
+        from robacc.io import read_poses
+
+        poses = read_poses(targets, n_joints=model.n_joints)
+        design = density.design_for_targets(
+            model, poses, radius=radius, metric=metric, branch=args.branch, rng=rng
+        )
+        where = f"the targets of {targets}" + (
+            " (their joints)" if poses.q is not None else " (IK)"
+        )
+    if getattr(args, "output", None):
+        # written before anything is printed, so that a closed pipe (| head) cannot cost the file
+        from robacc.io import write_poses
+
+        write_poses(args.output, design.poses, extra_columns={"covers": design.covers})
+    for line in density_summary(model.name, where, design, args.time_per_pose_s):
+        say(line)
+    if getattr(args, "output", None):
+        say(f"wrote {args.output}")
+    return 0
+
+
+def _check_density_outputs(args: argparse.Namespace) -> None:
+    """The output is checked before any work: writable, and not one of the inputs."""
+    if not getattr(args, "output", None):
+        return
+    from pathlib import Path
+
+    from robacc.io.atomic import check_distinct, check_output_file
+
+    check_distinct(
+        {"-o": args.output},
+        {"--robot": args.robot, "--targets": args.targets, "--residual-model": args.residual_model},
+    )
+    check_output_file(Path(args.output))
+
+
+def _parse_floats(text: str, n: int, option: str, unit: str) -> list[float]:
+    import math
+
+    from robacc.errors import EstimationError
+
+    parts = [t.strip() for t in str(text).split(",")]
+    try:
+        values = [float(t) for t in parts]
+    except ValueError:
+        raise EstimationError(
+            f"{option}: expected {n} comma-separated numbers, got {text!r}"
+        ) from None
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        raise EstimationError(
+            f"{option}: expected {n} finite comma-separated numbers [{unit}], got {text!r}"
+        )
+    return values
+
+
+def _parse_box(text: str) -> tuple[list[float], list[float]]:
+    """``xmin,xmax,ymin,ymax,zmin,zmax`` [mm] -> lower and upper corner [m]."""
+    from robacc.errors import EstimationError
+
+    v = _parse_floats(text, 6, "--region-box-mm", "mm")
+    lo, hi = [v[0] * 1e-3, v[2] * 1e-3, v[4] * 1e-3], [v[1] * 1e-3, v[3] * 1e-3, v[5] * 1e-3]
+    if any(b < a for a, b in zip(lo, hi, strict=True)) or max(abs(x) for x in v) > 1e5:
+        raise EstimationError(
+            f"--region-box-mm: expected xmin,xmax,ymin,ymax,zmin,zmax with min <= max (within "
+            f"100 m), got {text!r}"
+        )
+    return lo, hi
+
+
+def _metric(args: argparse.Namespace, n_joints: int) -> CoverageMetric:
+    """The coverage metric: ``--length-scales``, else ``--residual-model``'s, else the default."""
+    from pathlib import Path
+
+    from robacc.errors import EstimationError
+    from robacc.estimation.density import CoverageMetric, metric_from_residual_model
+
+    ls, rm = getattr(args, "length_scales", None), getattr(args, "residual_model", None)
+    if ls is not None and rm is not None:
+        raise EstimationError("--length-scales and --residual-model: give one of them")
+    if ls is not None:
+        n = len(str(ls).split(","))
+        if n > n_joints:
+            raise EstimationError(f"--length-scales: expected at most {n_joints} values, got {n}")
+        ell = _parse_floats(ls, n, "--length-scales", "feature units")
+        return CoverageMetric(
+            joints=tuple(range(n)), length_scales=tuple(ell), source="--length-scales"
+        )
+    if rm is None:
+        return CoverageMetric()
+    path = Path(rm) / "residual_model.npz" if Path(rm).is_dir() else Path(rm)
+    model = _load_residual_model(path)
+    return metric_from_residual_model(
+        model, source=f"{path} (per joint the shortest of its kernels)"
+    )
+
+
+def _load_residual_model(path: object) -> ResidualModel:
+    """A ``residual_model.npz`` (``calibrate --residual kernel``), or a DataFileError naming it."""
+    import zipfile
+    from pathlib import Path
+
+    import numpy as np
+
+    from robacc.errors import DataFileError
+    from robacc.estimation.residual_model import ResidualModel
+
+    p = Path(str(path))
+    if not p.is_file():
+        raise DataFileError("no such residual-model file", path=str(p))
+    try:
+        with np.load(p, allow_pickle=False) as arrays:
+            return ResidualModel.from_arrays(arrays)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise DataFileError(
+            f"not a residual model written by calibrate --residual kernel ({exc})", path=str(p)
+        ) from None
+
+
+def density_summary(
+    robot: str, where: str, design: object, time_per_pose_s: float | None
+) -> list[str]:
+    """The lines ``plan --design density`` prints: region, metric, poses, coverage, time."""
+    import numpy as np
+
+    d: Any = design
+    ell = ", ".join(f"{v:.3g}" for v in d.metric.length_scales)
+    joints = ",".join(f"q{j + 1}" for j in d.metric.joints)
+    reach = f"{d.samples_q.shape[0]} reachable in branch {d.branch}"
+    lines = [
+        f"{robot}: density design over {where}: {d.n_region} samples, {reach}",
+        f"metric: sin/cos of {joints} over length scales {ell} ({d.metric.source})",
+        f"coverage distance {d.radius:g}: {d.n_poses} calibration poses ({d.method}); every "
+        f"{'sample' if d.step is not None else 'target'} within {d.radius:g} of one (max "
+        f"{d.max_distance:.3f}, 95th percentile {d.p95_distance:.3f}, median "
+        f"{float(np.median(d.distance)):.3f})",
+    ]
+    if d.unreachable.size:
+        lines.append(
+            f"warning: {d.unreachable.size} of {d.n_region} region samples have no IK solution in "
+            f"branch {d.branch} inside the joint limits: not covered"
+        )
+    if d.check_distance is not None and d.check_distance.size:
+        c = d.check_distance
+        lines.append(
+            f"between the grid samples ({c.size} random points of the box): max {c.max():.3f}, "
+            f"95th percentile {np.percentile(c, 95):.3f}, within {d.radius:g}: "
+            f"{100 * np.mean(c <= d.radius):.1f} %"
+        )
+    if time_per_pose_s is not None:
+        t = d.n_poses * time_per_pose_s
+        lines.append(
+            f"measurement time at {time_per_pose_s:g} s per pose: {t:.0f} s ({t / 3600:.1f} h)"
+        )
+    return lines

@@ -1,4 +1,5 @@
-"""``robacc plan``: the ISO 9283 test poses (or D-optimal calibration poses) and robot programs."""
+"""``robacc plan``: the ISO 9283 test poses (or D-optimal or density calibration poses) and robot
+programs."""
 
 from __future__ import annotations
 
@@ -52,10 +53,11 @@ def register(sub: Any) -> None:
     )
     s.add_argument(
         "--design",
-        type=count(0, MAX_DESIGN, "a number of poses"),
+        type=_design_kind,
         default=0,
-        metavar="N",
-        help="instead of the ISO points, pick N D-optimal poses for calibration",
+        metavar="N|density",
+        help="instead of the ISO points, pick N D-optimal poses for calibration, or 'density': "
+        "cover a work region (--region-box-mm or --targets) densely enough for the residual model",
     )
     s.add_argument(
         "--candidates",
@@ -69,13 +71,66 @@ def register(sub: Any) -> None:
         default=0,
         help="seed of the candidate poses for --design",
     )
+    _register_density(s)
     s.set_defaults(func=run)
+
+
+def _design_kind(text: str) -> int | str:
+    """``--design``: a number of D-optimal poses, or ``density``."""
+    if text.strip().lower() == "density":
+        return "density"
+    return count(0, MAX_DESIGN, "a number of poses or 'density'")(text)
+
+
+def _register_density(s: Any) -> None:
+    """The options of ``--design density`` (docs/design.md)."""
+    g = s.add_argument_group("--design density (docs/design.md)")
+    g.add_argument(
+        "--region-box-mm",
+        metavar="XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX",
+        help="work region: a TCP box in the base frame [mm], held at --rpy-deg (default tool down)",
+    )
+    g.add_argument(
+        "--targets", type=path, help="work region: a Poses CSV of targets (joints used if given)"
+    )
+    g.add_argument(
+        "--coverage",
+        type=number(1e-3, 1e3, "a scaled distance"),
+        help="coverage distance in the residual model's scaled joint-feature metric (default 0.5)",
+    )
+    g.add_argument(
+        "--residual-model",
+        type=path,
+        metavar="FILE|CALDIR",
+        help="length scales from a fitted residual_model.npz (calibrate --residual kernel)",
+    )
+    g.add_argument(
+        "--length-scales",
+        metavar="L1,...,L5",
+        help="length scales of q1..q5 [feature units] (default 0.07,0.06,0.13,0.13,1)",
+    )
+    g.add_argument(
+        "--region-step-mm",
+        type=number(0.1, 1e4, "a grid step in mm"),
+        help="grid step of the box (default: from the metric, at most 60 000 samples)",
+    )
+    g.add_argument("--branch", help="IK branch, e.g. front/up/flip (default: front/up)")
+    g.add_argument(
+        "--time-per-pose-s",
+        type=number(0.0, 1e5, "a time in s"),
+        help="measurement time per pose, for the time estimate",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from robacc.io.model_file import load_model
 
     model = load_model(args.robot)
+    if args.design == "density":
+        from robacc.cli.design import cli_density
+
+        return int(cli_density(model, args, say))
+    _no_density_options(args)
     if args.design:
         from robacc.cli.design import cli_design
 
@@ -90,6 +145,32 @@ def run(args: argparse.Namespace) -> int:
     for line in written:
         say(line)
     return 0
+
+
+def _no_density_options(args: argparse.Namespace) -> None:
+    """The options of ``--design density`` are refused elsewhere (they would be ignored)."""
+    given = [
+        f"--{name.replace('_', '-')}"
+        for name in DENSITY_OPTIONS
+        if getattr(args, name, None) is not None
+    ]
+    if given:
+        from robacc.errors import EstimationError
+
+        raise EstimationError(f"{', '.join(given)}: only with --design density")
+
+
+DENSITY_OPTIONS = (
+    "region_box_mm",
+    "targets",
+    "coverage",
+    "residual_model",
+    "length_scales",
+    "region_step_mm",
+    "branch",
+    "time_per_pose_s",
+)
+"""The ``args`` names of the ``--design density`` options."""
 
 
 def _plan_poses(model: Any, args: argparse.Namespace) -> tuple[Any, Any]:
