@@ -65,7 +65,6 @@ from robacc.simulation.campaign import (
     IsotropicNoise,
     NoiseModel,
     PaperNoise,
-    deviation_from_spherical,
     simulate_measurements,
 )
 from robacc.studies.statistics import (
@@ -248,7 +247,7 @@ def _draw(streams: Sequence[np.random.Generator], scen: _Scenario, m: int) -> Tr
             r = model_.mean + model_.sd * streams[s].standard_normal(nshape)
             theta = streams[s + 1].uniform(-np.pi, np.pi, nshape)
             phi = streams[s + 2].uniform(-np.pi / 2.0, np.pi / 2.0, nshape)
-            h = deviation_from_spherical(r, theta, phi)
+            h = _spherical_components(r, theta, phi)
         elif isinstance(model_, IsotropicNoise):
             h = model_.sigma * streams[s].standard_normal((*nshape, 3))
         else:
@@ -263,6 +262,39 @@ def _draw(streams: Sequence[np.random.Generator], scen: _Scenario, m: int) -> Tr
                 )
         noise[n] = h
     return TrialDraws(delta=delta, T_base_tracker=T, noise=noise)
+
+
+def _spherical_components(r: FloatArray, theta: FloatArray, phi: FloatArray) -> FloatArray:
+    """The paper's (3.8) as :func:`~robacc.simulation.campaign.deviation_from_spherical`, stored by
+    component: a view (..., 3) of a (3, ...) array, so that each component is contiguous.
+
+    The sines and cosines come from the half-angle tangent, ``cos x = (1 - t^2)/(1 + t^2)``,
+    ``sin x = 2t/(1 + t^2)`` with ``t = tan(x/2)`` (a few units in the last place from ``np.cos`` /
+    ``np.sin``; one vectorised ``tan`` instead of two much slower ``sin``/``cos`` per angle).
+    """
+    out = np.empty((3, *r.shape))
+    x, y, z = out
+    # in place throughout: the arrays are large, and fresh temporaries cost more than the arithmetic
+    t = np.multiply(phi, 0.5)
+    np.tan(t, out=t)
+    t2 = np.multiply(t, t)
+    den = np.add(t2, 1.0)
+    np.subtract(1.0, t2, out=z)
+    np.divide(z, den, out=z)
+    np.multiply(z, r, out=z)  # r cos(phi)
+    np.multiply(t, 2.0, out=t)
+    np.divide(t, den, out=t)
+    rs = np.multiply(t, r, out=t)  # r sin(phi)
+    np.multiply(theta, 0.5, out=x)
+    np.tan(x, out=x)
+    np.multiply(x, x, out=t2)
+    np.add(t2, 1.0, out=den)
+    np.divide(rs, den, out=rs)  # r sin(phi) / (1 + t^2)
+    np.multiply(x, 2.0, out=y)
+    np.multiply(y, rs, out=y)
+    np.subtract(1.0, t2, out=x)
+    np.multiply(x, rs, out=x)
+    return np.moveaxis(out, 0, -1)
 
 
 def _actual_positions(scen: _Scenario, n: int, delta: FloatArray) -> FloatArray:
@@ -695,6 +727,117 @@ def _settings(scen: _Scenario, chunk_size: int, solver: str) -> dict[str, Any]:
 # Vectorised estimation
 
 
+@dataclass(frozen=True, eq=False)
+class _OffsetChain:
+    """A standard-DH 6-joint chain at fixed nominal joints, with small offsets on joints 2..5.
+
+    What does not depend on the offsets is computed once per point set: frame 1 (joint 1 carries
+    no offset), the TCP in frame 5 (joint 6 and the tool), and the nominal angles' cosines and
+    sines of joints 2..5, so that a trial's angles ``theta0 + dtheta`` need only the trig of its
+    four offsets (``cos(a + b) = cos a cos b - sin a sin b``) rather than a full chain with a sine
+    and cosine per row and configuration.
+    """
+
+    R1: FloatArray  # (n, 3, 3) frame 1 in the base
+    o1: FloatArray  # (n, 3)
+    c0: FloatArray  # (n, 4) cos of the nominal angles of joints 2..5
+    s0: FloatArray  # (n, 4)
+    a: tuple[float, ...]
+    d: tuple[float, ...]
+    ca: tuple[float, ...]
+    sa: tuple[float, ...]
+    s5: FloatArray  # (n, 3) TCP in frame 5
+
+    @classmethod
+    def of(cls, model: RobotModel, q: FloatArray) -> _OffsetChain | None:
+        """The chain of ``model`` at joints ``q`` (n, 6); None unless standard DH with 6 joints."""
+        if model.convention != "dh" or model.n_joints != 6 or model.rows.ndim != 2:
+            return None
+        from robacc.kinematics.chain import chain_columns
+
+        frames, _ = chain_columns(model.rows, q, "dh", keep=True)
+
+        def rot(i: int) -> FloatArray:
+            return np.stack([frames[i][0].T, frames[i][1].T, frames[i][2].T], axis=-1)
+
+        R5 = rot(4)
+        s5 = np.einsum("nji,nj->ni", R5, frames[-1][3].T - frames[4][3].T)
+        theta0 = model.rows[None, 1:5, 0] + q[:, 1:5]
+        rows = model.rows[1:5]
+        return cls(
+            R1=rot(0),
+            o1=frames[0][3].T.copy(),
+            c0=np.cos(theta0),
+            s0=np.sin(theta0),
+            a=tuple(float(v) for v in rows[:, 2]),
+            d=tuple(float(v) for v in rows[:, 1]),
+            ca=tuple(math.cos(v) for v in rows[:, 3]),
+            sa=tuple(math.sin(v) for v in rows[:, 3]),
+            s5=s5,
+        )
+
+    def in_tracker(self, R: FloatArray, t: FloatArray, th: FloatArray) -> tuple[FloatArray, ...]:
+        """TCP and joint columns in the tracker frame, ``T = [R, t]`` (m, 3, 3), (m, 3).
+
+        Returns
+        -------
+        pred : ndarray, shape (3, m, n)
+            ``R p + t`` [m], by component.
+        A : ndarray, shape (3, m, n, 4)
+            ``R dp/d(dtheta_k)`` [m/rad] for joints 2..5.
+        """
+        # frame 1 in the tracker frame, columns by component: (3, m, n)
+        x, y, z = (np.einsum("mij,nj->imn", R, self.R1[:, :, c]) for c in range(3))
+        o = np.einsum("mij,nj->imn", R, self.o1) + t.T[:, :, None]
+        cth, sth = np.cos(th).T[:, :, None], np.sin(th).T[:, :, None]  # (4, m, 1)
+        axes = []
+        for k in range(4):
+            axes.append((z, o))
+            ct = self.c0[:, k] * cth[k] - self.s0[:, k] * sth[k]  # (m, n)
+            st = self.s0[:, k] * cth[k] + self.c0[:, k] * sth[k]
+            o = o + self.d[k] * z
+            xn = ct * x + st * y
+            yr = ct * y - st * x
+            o = o + self.a[k] * xn
+            y, z = self.ca[k] * yr + self.sa[k] * z, self.ca[k] * z - self.sa[k] * yr
+            x = xn
+        s5 = self.s5.T[:, None, :]  # (3, 1, n)
+        pred = o + s5[0] * x + s5[1] * y + s5[2] * z
+        A = np.empty((3, *pred.shape[1:], 4))
+        for k, (zk, ok) in enumerate(axes):
+            v = pred - ok
+            A[0, ..., k] = zk[1] * v[2] - zk[2] * v[1]
+            A[1, ..., k] = zk[2] * v[0] - zk[0] * v[2]
+            A[2, ..., k] = zk[0] * v[1] - zk[1] * v[0]
+        return pred, A
+
+
+def _joint_model_fast(
+    chain: _OffsetChain,
+    R: FloatArray,
+    t: FloatArray,
+    th: FloatArray,
+    X_M: FloatArray,
+    c: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`_joint_model` (same residual, same Jacobian columns) on an :class:`_OffsetChain`."""
+    m, n = X_M.shape[:2]
+    pred_c, A = chain.in_tracker(R, t, th)
+    pred = np.moveaxis(pred_c, 0, -1)  # (m, n, 3)
+    r = (pred - X_M).reshape(m, 3 * n)
+    J = np.zeros((m, n, 3, 10))
+    J[:, :, 0, 0] = J[:, :, 1, 1] = J[:, :, 2, 2] = 1.0
+    dx, dy, dz = (pred_c[i] - c[:, i, None] for i in range(3))
+    # -skew(d): rows (0, dz, -dy), (-dz, 0, dx), (dy, -dx, 0)
+    J[:, :, 0, 4], J[:, :, 0, 5] = dz, -dy
+    J[:, :, 1, 3], J[:, :, 1, 5] = -dz, dx
+    J[:, :, 2, 3], J[:, :, 2, 4] = dy, -dx
+    J[:, :, :, 6:10] = np.moveaxis(A, 0, 2)
+    J2 = J.reshape(m, 3 * n, 10)
+    Jt = np.swapaxes(J2, 1, 2)
+    return np.einsum("mi,mi->m", r, r), Jt @ J2, (Jt @ r[:, :, None])[:, :, 0]
+
+
 def _joint_model(
     model: RobotModel,
     q: FloatArray,
@@ -755,6 +898,7 @@ def _solve_joint_batch(
     n_res = 3 * X_M.shape[1]
     c_all = X_M.mean(axis=1)
     first = [True]
+    chain = _OffsetChain.of(model, q)
 
     def evaluate(
         state: tuple[FloatArray, ...], act: NDArray[np.intp]
@@ -763,6 +907,8 @@ def _solve_joint_batch(
         # at the start every trial has zero offsets: the shared nominal kinematics, once
         th_eval = None if first[0] else th
         first[0] = False
+        if th_eval is not None and chain is not None:
+            return _joint_model_fast(chain, R, t, th_eval, X_M[act], c_all[act])
         return _joint_model(model, q, R, t, th_eval, X_M[act], c_all[act])
 
     def retract(
@@ -819,11 +965,20 @@ def _simulate_chunk(
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
     """Cycle means X_M (m, n, 3) tracker frame, actual errors (m, n), RP (m, n), measurable (m,)."""
     p_act = _actual_positions(scen, n, draws.delta)
-    p_shots = _to_tracker(draws.T_base_tracker, p_act)[:, :, None, :] + draws.noise[n]
-    X_M = p_shots.mean(axis=2)
-    ell = np.linalg.norm(p_shots - X_M[:, :, None, :], axis=-1)
+    p_clean = _to_tracker(draws.T_base_tracker, p_act)
+    # per component (contiguous for the paper's noise): the cycle mean of shot = clean + h is
+    # clean + mean(h), and the distances to it do not involve the clean position at all
+    h = np.moveaxis(draws.noise[n], -1, 0)  # (3, m, n, cycles)
+    h_mean = h.mean(axis=-1)
+    ell2 = np.zeros(h.shape[1:])
+    for i in range(3):
+        dev = h[i] - h_mean[i][..., None]
+        dev *= dev
+        ell2 += dev
+    ell = np.sqrt(ell2, out=ell2)
     RP = ell.mean(axis=2) + 3.0 * ell.std(axis=2, ddof=1)
-    measurable = np.all(np.isfinite(p_shots.reshape(p_shots.shape[0], -1)), axis=1)
+    X_M = p_clean + np.moveaxis(h_mean, 0, -1)
+    measurable = np.all(np.isfinite(X_M.reshape(X_M.shape[0], -1)), axis=1)
     actual = np.linalg.norm(p_act - scen.p_nominal[n], axis=-1)
     return X_M, actual, RP, measurable
 
