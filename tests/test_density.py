@@ -265,3 +265,11 @@ def test_unreachable_targets_are_named():
     bad = PoseSet(points=targets.points, p_base=p, rpy=targets.rpy)
     with pytest.raises(ReachabilityError, match="T3"):
         design_for_targets(UR10, bad)
+
+
+def test_poses_come_in_a_short_measuring_order(box_designs):
+    d = box_designs[0.5]
+    q = d.poses.q
+    travel = np.linalg.norm(np.diff(q, axis=0), axis=1).sum()
+    shuffled = q[np.random.default_rng(9).permutation(q.shape[0])]
+    assert travel < 0.5 * np.linalg.norm(np.diff(shuffled, axis=0), axis=1).sum()

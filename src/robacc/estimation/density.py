@@ -67,10 +67,10 @@ __all__ = [
 #: UR10 data of issue 17 (q1 about 0.07, q2 0.04-0.08, q3 and q4 about 0.13, q5 long; 1.0 stands
 #: for "long": q5 then counts little).
 DEFAULT_LENGTH_SCALES = (0.07, 0.06, 0.13, 0.13, 1.0)
-#: Default coverage distance (scaled feature metric): 0.5, a kernel correlation of 0.88. With the
-#: default length scales this is a q2 difference of 0.03 rad alone, the nearest-neighbour distance
-#: (unscaled features) below which the residual model took Series A from 0.43 to 0.10-0.13 mm in
-#: the within-series hold-out of issue 17; see docs/design.md.
+#: Default coverage distance (scaled feature metric): 0.5, a kernel correlation of 0.88. In the
+#: within-series hold-out of issue 17 on the IPA UR10 data, held-out rows within 0.5 of a training
+#: row (default scales) were corrected from 0.43 to 0.11-0.15 mm, those at 0.5-1 only to
+#: 0.21-0.29 mm (benchmarks/experiments/density_coverage.py; docs/design.md).
 DEFAULT_COVERAGE = 0.5
 #: Most region samples one design takes (memory and time: each costs an IK solve).
 MAX_SAMPLES = 400_000
@@ -78,6 +78,8 @@ MAX_SAMPLES = 400_000
 AUTO_MAX_SAMPLES = 60_000
 #: Most neighbour pairs the set cover builds; beyond, the farthest-point cover is used.
 MAX_PAIRS = 20_000_000
+#: Most poses put in a nearest-neighbour measuring order.
+MAX_TOUR = 20_000
 #: Position [m] and orientation [rad] tolerance of an IK solution.
 IK_TOL = 1e-9
 #: Width of a continuation ring [m] (pose key distance from the region's centre).
@@ -143,8 +145,8 @@ class DensityDesign:
     Attributes
     ----------
     poses : PoseSet
-        The calibration poses (``C0001..``): TCP pose by forward kinematics of ``q``, joints,
-        branch labels.
+        The calibration poses (``C0001..``) in a measuring order (nearest neighbour in joint
+        space): TCP pose by forward kinematics of ``q``, joints, branch labels.
     index : ndarray of int, shape (k,)
         Row of each pose among the reachable samples.
     samples_q : ndarray, shape (n, n_joints)
@@ -593,6 +595,7 @@ def density_design(
         )
     z = metric.embed(q)
     index, distance, method = cover_samples(z, radius)
+    index = index[_tour(q[index])]
     from scipy.spatial import cKDTree
 
     _, nearest = cKDTree(z[index]).query(z)
@@ -610,6 +613,24 @@ def density_design(
         branch=branch,
         method=method,
     )
+
+
+def _tour(q: FloatArray) -> IntArray:
+    """A measuring order: nearest neighbour in joint space [rad] from the pose of smallest q1
+    (``O(k^2)``; above :data:`MAX_TOUR` poses the order is kept)."""
+    k = q.shape[0]
+    if k > MAX_TOUR or k < 3:
+        return np.arange(k)
+    order = np.empty(k, dtype=np.int64)
+    left = np.ones(k, dtype=bool)
+    i = int(np.argmin(q[:, 0]))
+    for n in range(k):
+        order[n], left[i] = i, False
+        if n == k - 1:
+            break
+        d = np.where(left, ((q - q[i]) ** 2).sum(axis=1), np.inf)
+        i = int(np.argmin(d))
+    return order
 
 
 def _frames(p: FloatArray, R: FloatArray) -> FloatArray:
