@@ -297,9 +297,47 @@ def _spherical_components(r: FloatArray, theta: FloatArray, phi: FloatArray) -> 
     return np.moveaxis(out, 0, -1)
 
 
+def _dh_positions(rows: FloatArray, q: FloatArray, delta: FloatArray) -> FloatArray:
+    """TCP positions of a standard-DH chain, by component (3, n, m) [m], base frame.
+
+    Rows ``rows + delta[k]`` (n_rows, 4) for trial k, joints ``q`` (n, n_joints) shared by all
+    trials. The angle sums use ``cos(a + b) = cos a cos b - sin a sin b`` with a the row's
+    nominal angle at each configuration and b the trial's deviation, and the twists are per trial,
+    so the trig runs on (m, n_rows) and (n, n_rows) arrays, not on every configuration of every
+    trial (the same chain as :func:`robacc.kinematics.chain.tcp_position`, to rounding).
+    """
+    n, n_joints = q.shape
+    m = delta.shape[0]
+    theta0 = np.broadcast_to(rows[:, 0], (n, rows.shape[0])).copy()
+    theta0[:, :n_joints] += q
+    c0, s0 = np.cos(theta0).T[:, :, None], np.sin(theta0).T[:, :, None]  # (rows, n, 1)
+    cd, sd = np.cos(delta[:, :, 0]).T, np.sin(delta[:, :, 0]).T  # (rows, m)
+    alpha = rows[:, 3][:, None] + delta[:, :, 3].T
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    d = rows[:, 1][:, None] + delta[:, :, 1].T
+    a = rows[:, 2][:, None] + delta[:, :, 2].T
+    x = np.zeros((3, n, m))
+    y = np.zeros((3, n, m))
+    z = np.zeros((3, n, m))
+    x[0] = y[1] = z[2] = 1.0
+    p = np.zeros((3, n, m))
+    for i in range(rows.shape[0]):
+        ct = c0[i] * cd[i] - s0[i] * sd[i]  # (n, m)
+        st = s0[i] * cd[i] + c0[i] * sd[i]
+        p = p + d[i] * z
+        xn = ct * x + st * y
+        yr = ct * y - st * x
+        p = p + a[i] * xn
+        y, z = ca[i] * yr + sa[i] * z, ca[i] * z - sa[i] * yr
+        x = xn
+    return p
+
+
 def _actual_positions(scen: _Scenario, n: int, delta: FloatArray) -> FloatArray:
     """Actual TCP positions (m, n, 3) [m], base frame, each trial with its own DH rows."""
     m = delta.shape[0]
+    if scen.model.convention == "dh":
+        return np.transpose(_dh_positions(scen.model.rows, scen.q[n], delta), (2, 1, 0))
     q = np.broadcast_to(scen.q[n], (m, *scen.q[n].shape))
     rows = scen.model.rows[None, None] + delta[:, None]
     return tcp_position(scen.model, q, rows=rows)
@@ -779,36 +817,39 @@ class _OffsetChain:
     def in_tracker(self, R: FloatArray, t: FloatArray, th: FloatArray) -> tuple[FloatArray, ...]:
         """TCP and joint columns in the tracker frame, ``T = [R, t]`` (m, 3, 3), (m, 3).
 
+        The work arrays are (3, n, m): trials last, so that every elementwise operation runs
+        over the long trial axis (a per-trial factor broadcasts along the configurations).
+
         Returns
         -------
-        pred : ndarray, shape (3, m, n)
+        pred : ndarray, shape (3, n, m)
             ``R p + t`` [m], by component.
-        A : ndarray, shape (3, m, n, 4)
+        A : ndarray, shape (3, 4, n, m)
             ``R dp/d(dtheta_k)`` [m/rad] for joints 2..5.
         """
-        # frame 1 in the tracker frame, columns by component: (3, m, n)
-        x, y, z = (np.einsum("mij,nj->imn", R, self.R1[:, :, c]) for c in range(3))
-        o = np.einsum("mij,nj->imn", R, self.o1) + t.T[:, :, None]
-        cth, sth = np.cos(th).T[:, :, None], np.sin(th).T[:, :, None]  # (4, m, 1)
+        x, y, z = (np.einsum("mij,nj->inm", R, self.R1[:, :, c]) for c in range(3))
+        o = np.einsum("mij,nj->inm", R, self.o1) + t.T[:, None, :]
+        cth, sth = np.cos(th).T, np.sin(th).T  # (4, m)
+        c0, s0 = self.c0.T[:, :, None], self.s0.T[:, :, None]  # (4, n, 1)
         axes = []
         for k in range(4):
             axes.append((z, o))
-            ct = self.c0[:, k] * cth[k] - self.s0[:, k] * sth[k]  # (m, n)
-            st = self.s0[:, k] * cth[k] + self.c0[:, k] * sth[k]
+            ct = c0[k] * cth[k] - s0[k] * sth[k]  # (n, m)
+            st = s0[k] * cth[k] + c0[k] * sth[k]
             o = o + self.d[k] * z
             xn = ct * x + st * y
             yr = ct * y - st * x
             o = o + self.a[k] * xn
             y, z = self.ca[k] * yr + self.sa[k] * z, self.ca[k] * z - self.sa[k] * yr
             x = xn
-        s5 = self.s5.T[:, None, :]  # (3, 1, n)
+        s5 = self.s5.T[:, :, None]  # (3, n, 1)
         pred = o + s5[0] * x + s5[1] * y + s5[2] * z
-        A = np.empty((3, *pred.shape[1:], 4))
+        A = np.empty((3, 4, *pred.shape[1:]))
         for k, (zk, ok) in enumerate(axes):
             v = pred - ok
-            A[0, ..., k] = zk[1] * v[2] - zk[2] * v[1]
-            A[1, ..., k] = zk[2] * v[0] - zk[0] * v[2]
-            A[2, ..., k] = zk[0] * v[1] - zk[1] * v[0]
+            A[0, k] = zk[1] * v[2] - zk[2] * v[1]
+            A[1, k] = zk[2] * v[0] - zk[0] * v[2]
+            A[2, k] = zk[0] * v[1] - zk[1] * v[0]
         return pred, A
 
 
@@ -823,17 +864,17 @@ def _joint_model_fast(
     """:func:`_joint_model` (same residual, same Jacobian columns) on an :class:`_OffsetChain`."""
     m, n = X_M.shape[:2]
     pred_c, A = chain.in_tracker(R, t, th)
-    pred = np.moveaxis(pred_c, 0, -1)  # (m, n, 3)
-    r = (pred - X_M).reshape(m, 3 * n)
-    J = np.zeros((m, n, 3, 10))
-    J[:, :, 0, 0] = J[:, :, 1, 1] = J[:, :, 2, 2] = 1.0
-    dx, dy, dz = (pred_c[i] - c[:, i, None] for i in range(3))
+    # J by (column, component, configuration, trial), then to the trials-first layout
+    Jc = np.zeros((10, 3, n, m))
+    Jc[0, 0] = Jc[1, 1] = Jc[2, 2] = 1.0
+    dx, dy, dz = (pred_c[i] - c[:, i] for i in range(3))
     # -skew(d): rows (0, dz, -dy), (-dz, 0, dx), (dy, -dx, 0)
-    J[:, :, 0, 4], J[:, :, 0, 5] = dz, -dy
-    J[:, :, 1, 3], J[:, :, 1, 5] = -dz, dx
-    J[:, :, 2, 3], J[:, :, 2, 4] = dy, -dx
-    J[:, :, :, 6:10] = np.moveaxis(A, 0, 2)
-    J2 = J.reshape(m, 3 * n, 10)
+    Jc[4, 0], Jc[5, 0] = dz, -dy
+    Jc[3, 1], Jc[5, 1] = -dz, dx
+    Jc[3, 2], Jc[4, 2] = dy, -dx
+    Jc[6:10] = np.moveaxis(A, 1, 0)
+    r = (np.transpose(pred_c, (2, 1, 0)) - X_M).reshape(m, 3 * n)
+    J2 = np.ascontiguousarray(np.transpose(Jc, (3, 2, 1, 0))).reshape(m, 3 * n, 10)
     Jt = np.swapaxes(J2, 1, 2)
     return np.einsum("mi,mi->m", r, r), Jt @ J2, (Jt @ r[:, :, None])[:, :, 0]
 
@@ -965,7 +1006,12 @@ def _simulate_chunk(
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
     """Cycle means X_M (m, n, 3) tracker frame, actual errors (m, n), RP (m, n), measurable (m,)."""
     p_act = _actual_positions(scen, n, draws.delta)
-    p_clean = _to_tracker(draws.T_base_tracker, p_act)
+    R, t = draws.T_base_tracker[:, :3, :3], draws.T_base_tracker[:, :3, 3]
+    # inv(T) p = R^T (p - t), component by component (einsum is slow on these shapes)
+    rel = [p_act[:, :, j] - t[:, j, None] for j in range(3)]
+    p_clean = np.stack(
+        [sum(R[:, j, i, None] * rel[j] for j in range(3)) for i in range(3)], axis=-1
+    )
     # per component (contiguous for the paper's noise): the cycle mean of shot = clean + h is
     # clean + mean(h), and the distances to it do not involve the clean position at all
     h = np.moveaxis(draws.noise[n], -1, 0)  # (3, m, n, cycles)
