@@ -836,11 +836,17 @@ class _OffsetChain:
             axes.append((z, o))
             ct = c0[k] * cth[k] - s0[k] * sth[k]  # (n, m)
             st = s0[k] * cth[k] + c0[k] * sth[k]
-            o = o + self.d[k] * z
+            # a zero length or twist of the model skips its terms (exactly: they add 0)
+            if self.d[k] != 0.0:
+                o = o + self.d[k] * z
             xn = ct * x + st * y
             yr = ct * y - st * x
-            o = o + self.a[k] * xn
-            y, z = self.ca[k] * yr + self.sa[k] * z, self.ca[k] * z - self.sa[k] * yr
+            if self.a[k] != 0.0:
+                o = o + self.a[k] * xn
+            if self.sa[k] == 0.0 and self.ca[k] == 1.0:
+                y = yr
+            else:
+                y, z = self.ca[k] * yr + self.sa[k] * z, self.ca[k] * z - self.sa[k] * yr
             x = xn
         s5 = self.s5.T[:, :, None]  # (3, n, 1)
         pred = o + s5[0] * x + s5[1] * y + s5[2] * z
@@ -864,19 +870,32 @@ def _joint_model_fast(
     """:func:`_joint_model` (same residual, same Jacobian columns) on an :class:`_OffsetChain`."""
     m, n = X_M.shape[:2]
     pred_c, A = chain.in_tracker(R, t, th)
-    # J by (column, component, configuration, trial), then to the trials-first layout
-    Jc = np.zeros((10, 3, n, m))
-    Jc[0, 0] = Jc[1, 1] = Jc[2, 2] = 1.0
+    # the translation columns are the identity at every point: their blocks of J^T J and J^T r
+    # are sums, so only the 7 other columns go through the matrix product
+    Jc = np.empty((7, 3, n, m))  # (column 3..9, component, configuration, trial)
     dx, dy, dz = (pred_c[i] - c[:, i] for i in range(3))
     # -skew(d): rows (0, dz, -dy), (-dz, 0, dx), (dy, -dx, 0)
-    Jc[4, 0], Jc[5, 0] = dz, -dy
-    Jc[3, 1], Jc[5, 1] = -dz, dx
-    Jc[3, 2], Jc[4, 2] = dy, -dx
-    Jc[6:10] = np.moveaxis(A, 1, 0)
-    r = (np.transpose(pred_c, (2, 1, 0)) - X_M).reshape(m, 3 * n)
-    J2 = np.ascontiguousarray(np.transpose(Jc, (3, 2, 1, 0))).reshape(m, 3 * n, 10)
-    Jt = np.swapaxes(J2, 1, 2)
-    return np.einsum("mi,mi->m", r, r), Jt @ J2, (Jt @ r[:, :, None])[:, :, 0]
+    Jc[0, 0] = 0.0
+    Jc[1, 0], Jc[2, 0] = dz, -dy
+    Jc[0, 1], Jc[1, 1] = -dz, 0.0
+    Jc[2, 1] = dx
+    Jc[0, 2], Jc[1, 2] = dy, -dx
+    Jc[2, 2] = 0.0
+    Jc[3:] = np.moveaxis(A, 1, 0)
+    rc = pred_c - np.transpose(X_M, (2, 1, 0))  # (3, n, m)
+    r = np.transpose(rc, (2, 1, 0)).reshape(m, 3 * n)
+    J7 = np.ascontiguousarray(np.transpose(Jc, (3, 2, 1, 0))).reshape(m, 3 * n, 7)
+    J7t = np.swapaxes(J7, 1, 2)
+    H = np.empty((m, 10, 10))
+    H[:, :3, :3] = n * np.eye(3)
+    side = np.transpose(Jc.sum(axis=2), (2, 1, 0))  # (m, 3, 7)
+    H[:, :3, 3:] = side
+    H[:, 3:, :3] = np.swapaxes(side, 1, 2)
+    H[:, 3:, 3:] = J7t @ J7
+    g = np.empty((m, 10))
+    g[:, :3] = rc.sum(axis=1).T
+    g[:, 3:] = (J7t @ r[:, :, None])[:, :, 0]
+    return np.einsum("mi,mi->m", r, r), H, g
 
 
 def _joint_model(
