@@ -1,10 +1,13 @@
-"""robacc.cli.calibrate: the start probe of an IPA calibration."""
+"""robacc.cli.calibrate: the start probe of an IPA calibration, --parallel-axes, --holdout-groups."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from robacc.assessment.cube_series import TMAC_PROBE_M
 from robacc.cli.calibrate import _start_probe
@@ -24,3 +27,116 @@ def test_first_series_with_a_translation_gives_the_start() -> None:
 
 def test_without_any_translation_the_tmac_offset_is_the_start() -> None:
     np.testing.assert_allclose(_start_probe([_series((0, 0, 0))]), TMAC_PROBE_M)
+
+
+# ------------------------------------------------------- --parallel-axes and --holdout-groups
+
+EXCERPT = Path(__file__).resolve().parent / "data" / "ipa_excerpt"
+
+
+def _main(capsys, *args: object) -> tuple[int, str, str]:
+    from robacc.cli.main import main
+
+    code = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_parallel_axes_and_within_series_holdout_on_the_ipa_excerpt(capsys, tmp_path) -> None:
+    """``--parallel-axes --holdout-groups 0.2 --seed 3`` on 40-pose excerpts of the IPA series:
+    beta of rows 2, 3 printed and carried by both files; the within-series table is the library's
+    protocol on the same split; calibration.json records both protocols and the floors."""
+    from robacc.estimation.protocols import within_series_holdout
+    from robacc.io import ipa_series_dir, read_ipa_series
+    from robacc.io.calibration_file import load_calibration
+    from robacc.io.model_file import load_model
+
+    out = tmp_path / "cal"
+    code, said, err = _main(
+        capsys,
+        *("calibrate", "--robot", "ur10", "--ipa", EXCERPT, "--train", "A,B,C", "--test", "D"),
+        *("--compliance", "--parallel-axes", "--holdout-groups", "0.2", "--seed", "3", "-o", out),
+    )
+    assert code == 0, err
+    assert "parallel-axis beta (rows with nominally parallel axes, Hayati): beta2" in said
+    assert "within-series hold-out (20 % of the pose groups" in said
+    assert "leave-series-out (train A,B,C; base re-fitted): D" in said
+    assert "repeatability floor" in said and "A - (no revisits)" in said
+    doc = json.loads((out / "calibration.json").read_text())
+    prot = doc["protocols"]
+    assert set(prot) == {"leave_series_out", "within_series", "repeatability_floor"}
+    within = prot["within_series"]
+    assert within["fraction"] == 0.2 and within["seed"] == 3 and set(within["test"]) == set("ABC")
+    assert prot["leave_series_out"]["test"]["D"]["rms_mm"] == doc["test"]["D"]["rms_mm"]
+    assert load_calibration(out).beta is not None
+    # the same split and options through the library give the same numbers
+    series = {k: read_ipa_series(ipa_series_dir(EXCERPT, k)) for k in "ABC"}
+    probe0 = next(
+        s.T_flange_probe_init[:3, 3]
+        for s in series.values()
+        if np.linalg.norm(s.T_flange_probe_init[:3, 3]) > 1e-3
+    )
+    lib = within_series_holdout(
+        load_model("ur10"),
+        [(k, s.q, s.p_tracker) for k, s in series.items()],
+        fraction=0.2,
+        rng=np.random.default_rng(3),
+        compliance=True,
+        base_tilt=True,
+        parallel_axes=True,
+        probe0=probe0,
+    )
+    for k in "ABC":
+        assert within["test"][k]["rms_mm"] == pytest.approx(lib.test[k]["rms_mm"], rel=1e-9)
+        assert within["groups"][k]["held_out"] >= 1
+    assert within["pooled"]["rms_mm"] == pytest.approx(lib.pooled["rms_mm"], rel=1e-9)
+
+
+def test_holdout_without_test_and_bad_fractions(capsys, tmp_path) -> None:
+    base = ("calibrate", "--robot", "ur10", "--ipa", EXCERPT, "--train", "A,B")
+    code, said, err = _main(capsys, *base, "--holdout-groups", "0.3", "-o", tmp_path / "a")
+    assert code == 0, err
+    assert "within-series hold-out (30 %" in said and "leave-series-out" not in said
+    assert "parallel-axis" not in said  # off by default
+    doc = json.loads((tmp_path / "a" / "calibration.json").read_text())
+    assert "leave_series_out" not in doc["protocols"] and doc["test"] == {}
+    assert "parallel_axes" not in doc["predictor"] and doc["predictor"]["format"] == 1
+    for bad in ("0", "1", "nan", "-0.2"):
+        code, _, err = _main(capsys, *base, "--holdout-groups", bad, "-o", tmp_path / "b")
+        assert code == 2 and "--holdout-groups between 0 and 1" in err
+    assert not (tmp_path / "b").exists()
+    code, _, err = _main(capsys, *base, "-o", tmp_path / "c")
+    assert code == 2 and "--holdout-groups" in err  # neither --test nor the within-series one
+
+
+def test_a_robot_without_parallel_axes_says_so(capsys, tmp_path) -> None:
+    """The Franka Panda (MDH, 7 joints) has no nominally parallel consecutive axes."""
+    from robacc.datasets import Measurements
+    from robacc.estimation.calibration import tool_row_from_offset
+    from robacc.io import write_measurements
+    from robacc.io.model_file import load_model
+    from robacc.kinematics.chain import fk_tool, tcp_position
+
+    panda = load_model("franka-panda")
+    rows = panda.rows.copy()  # a probe off the flange axis (on it, theta7 would be unseen)
+    probe = fk_tool(panda)[:3, 3] + [0.005, 0.003, 0.0]
+    rows[-1] = tool_row_from_offset(probe, reference=panda.tool, convention="mdh")
+    rng = np.random.default_rng(5)
+    lim = panda.joint_limits
+    for name, shift in (("s1", (2.0, 0.0, 0.0)), ("s2", (0.0, 2.0, 0.1))):
+        q = rng.uniform(0.8 * lim[:, 0], 0.8 * lim[:, 1], size=(30, 7))
+        p = tcp_position(panda, q, rows=rows) + np.asarray(shift)
+        write_measurements(
+            tmp_path / f"{name}.csv",
+            Measurements(
+                point=[f"P{i + 1}" for i in range(30)], cycle=np.ones(30, int), p_tracker=p, q=q
+            ),
+        )
+    code, said, err = _main(
+        capsys,
+        *("calibrate", "--robot", "franka-panda", "--data", tmp_path / "s1.csv"),
+        *("--data", tmp_path / "s2.csv", "--test", "s2", "--parallel-axes", "-o", tmp_path / "o"),
+    )
+    assert code == 0, err
+    assert "franka" in said.lower() and "no nominally parallel consecutive joint axes" in said
+    assert "parallel_axes" not in json.loads((tmp_path / "o" / "calibration.json").read_text())

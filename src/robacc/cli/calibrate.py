@@ -88,8 +88,11 @@ def _read_ipa(args: Any) -> _Input:
     train_l, test_l = _letters(args.train or ""), _letters(args.test or "")
     if not train_l:
         raise DataFileError("expected --train with at least one series letter, e.g. A,B,C")
-    if not test_l:
-        raise DataFileError("expected --test with at least one series letter, e.g. D")
+    if not test_l and getattr(args, "holdout_groups", None) is None:
+        raise DataFileError(
+            "expected --test with at least one series letter, e.g. D (or --holdout-groups F "
+            "to hold out pose groups within the training series)"
+        )
     ipa = {k: read_ipa_series(ipa_series_dir(args.ipa, k)) for k in dict.fromkeys(train_l + test_l)}
     return _Input(
         series={k: (v.q, v.p_tracker, v.R_tracker) for k, v in ipa.items()},
@@ -157,25 +160,59 @@ def _check_outputs(args: Any) -> None:
 
 def _fit(args: Any, model: Any, inp: _Input) -> Any:
     """The calibration of the training series with the options of ``args``."""
-    from robacc.estimation.calibration import ORIENTATION_SCALE, calibrate
+    from robacc.estimation.calibration import calibrate
+
+    try:
+        return calibrate(model, [inp.pairs(k) for k in inp.train], **_options(args, inp))
+    except EstimationError as exc:
+        raise inp.named(exc, inp.train) from None
+
+
+PARALLEL_AXES_DEFAULT = False
+"""Whether ``calibrate`` fits Hayati's parallel-axis beta without ``--parallel-axes`` /
+``--no-parallel-axes``."""
+
+
+def _parallel_axes(args: Any) -> bool:
+    value = getattr(args, "parallel_axes", None)
+    return PARALLEL_AXES_DEFAULT if value is None else bool(value)
+
+
+def _options(args: Any, inp: _Input) -> dict[str, Any]:
+    """The keyword options of :func:`calibrate` that ``args`` asks for."""
+    from robacc.estimation.calibration import ORIENTATION_SCALE
 
     scale, rotations = _rotations(args, inp)
     compliance = bool(args.compliance)
-    try:
-        return calibrate(
-            model,
-            [inp.pairs(k) for k in inp.train],
-            compliance=compliance,
-            harmonics=[int(j) for j in _letters(getattr(args, "harmonics", None) or "")],
-            probe0=inp.probe0,
-            rotations=rotations,
-            orientation_scale=scale if scale > 0 else ORIENTATION_SCALE,
-            # the mounting tilt comes with the gravity compliance (lower held-out RMS on every
-            # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
-            base_tilt=compliance and bool(getattr(args, "base_tilt", True)),
+    return {
+        "compliance": compliance,
+        "harmonics": [int(j) for j in _letters(getattr(args, "harmonics", None) or "")],
+        "probe0": inp.probe0,
+        "rotations": rotations,
+        "orientation_scale": scale if scale > 0 else ORIENTATION_SCALE,
+        # the mounting tilt comes with the gravity compliance (lower held-out RMS on every
+        # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
+        "base_tilt": compliance and bool(getattr(args, "base_tilt", True)),
+        "parallel_axes": _parallel_axes(args),
+    }
+
+
+def _parallel_line(args: Any, model: Any, result: Any) -> str | None:
+    """What ``--parallel-axes`` fitted, or that the robot has no nominally parallel axes."""
+    from robacc.kinematics.predictor import parallel_rows
+
+    if not _parallel_axes(args):
+        return None
+    if not parallel_rows(model):
+        return (
+            f"parallel-axis beta: {model.name} has no nominally parallel consecutive joint axes "
+            "(none fitted)"
         )
-    except EstimationError as exc:
-        raise inp.named(exc, inp.train) from None
+    assert result.beta is not None
+    return "parallel-axis beta (rows with nominally parallel axes, Hayati): " + ", ".join(
+        f"beta{i} {b * 1e3:+.3f} +- {result.std_errors.get(f'beta{i}', float('nan')) * 1e3:.3f} mrad"
+        for i, b in result.beta.items()
+    )
 
 
 def _validate(result: Any, inp: _Input) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -190,7 +227,7 @@ def _validate(result: Any, inp: _Input) -> tuple[dict[str, Any], dict[str, Any]]
         except EstimationError as exc:
             raise inp.named(exc, [k]) from None
     model_only: dict[str, Any] = {}
-    if result.compliance is not None or result.base_tilt is not None:
+    if result.compliance is not None or result.base_tilt is not None or result.beta:
         geometric = nominal_result(result.model, result.probe)
         model_only = {k: validate(geometric, inp.pairs(k)) for k in inp.test}
     return validation, model_only
@@ -213,8 +250,8 @@ def _summary(
     lines.append(format_table(result.train, validation))
     if model_only:
         lines.append(
-            "model.toml alone (without the deflection terms) on the test series: "
-            + ", ".join(f"{k} {v['rms_mm']:.3f} mm RMS" for k, v in model_only.items())
+            "model.toml's DH rows alone (without the deflection terms, tilt and beta) on the test "
+            "series: " + ", ".join(f"{k} {v['rms_mm']:.3f} mm RMS" for k, v in model_only.items())
         )
     return lines
 
@@ -250,6 +287,7 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
         sources=inp.sources,
     ).enforce(accept=accept)
     _rotations(args, inp)  # bad options and missing orientations fail before anything else
+    fraction = _holdout_fraction(args)
     _check_outputs(args)
     result = _fit(args, model, inp)
     # and after it: deviations within physical bounds, finite, a plausible residual
@@ -263,9 +301,17 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     validation, model_only = _validate(result, inp)
     for line in _summary(result, inp, validation, model_only):
         say(line)
+    parallel = _parallel_line(args, model, result)
+    if parallel:
+        say(parallel)
+    protocols = _protocols(args, model, inp, fraction, validation)
+    for line in _protocol_lines(protocols):
+        say(line)
     residual = _fit_residual(args, result, inp, say) if getattr(args, "residual", None) else None
     if getattr(args, "output", None):
-        for path in write_calibration(result, validation, args.output, model_only=model_only):
+        for path in write_calibration(
+            result, validation, args.output, model_only=model_only, protocols=protocols
+        ):
             say(f"wrote {path}")
         if residual is not None:
             say(f"wrote {_write_residual(Path(args.output), *residual)}")
@@ -321,6 +367,93 @@ def _write_residual(out: Path, hm: Any, test: dict[str, Any]) -> Path:
     }
     write_text_atomic(doc_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
     return path
+
+
+def _holdout_fraction(args: Any) -> float | None:
+    """``--holdout-groups F`` checked (0 < F < 1), or None."""
+    f = getattr(args, "holdout_groups", None)
+    if f is None:
+        return None
+    f = float(f)
+    if not (math.isfinite(f) and 0.0 < f < 1.0):
+        raise RobaccError(f"expected --holdout-groups between 0 and 1 (e.g. 0.2), got {f!r}")
+    return f
+
+
+def _protocols(
+    args: Any, model: Any, inp: _Input, fraction: float | None, validation: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The protocol of every held-out number (``calibration.json`` protocols): leave-series-out
+    on ``--test``, the within-series hold-out with ``--holdout-groups``, and the repeatability
+    floor of every series."""
+    import numpy as np
+
+    from robacc.estimation.protocols import repeatability_floors, within_series_holdout
+
+    names = list(dict.fromkeys(inp.train + inp.test))
+    out: dict[str, Any] = {
+        "repeatability_floor": repeatability_floors([inp.pairs(k) for k in names]),
+    }
+    if validation:
+        out["leave_series_out"] = {
+            "protocol": "calibrated on the training series (all their rows); on each test "
+            "series only its rigid base is re-fitted (Kabsch)",
+            "train": list(inp.train),
+            "test": {k: {"rms_mm": v["rms_mm"], "n": v["n"]} for k, v in validation.items()},
+        }
+    if fraction is not None:
+        seed = int(getattr(args, "seed", 0) or 0)
+        options = _options(args, inp)
+        try:
+            hold = within_series_holdout(
+                model,
+                [inp.pairs(k) for k in inp.train],
+                fraction=fraction,
+                rng=np.random.default_rng(seed),
+                seed=seed,
+                **options,
+            )
+        except EstimationError as exc:
+            raise inp.named(exc, inp.train) from None
+        out["within_series"] = hold.document()
+    return out
+
+
+def _protocol_lines(protocols: Mapping[str, Any]) -> list[str]:
+    """The within-series table and the repeatability floors, as ``calibrate`` prints them."""
+    from robacc.estimation.protocols import format_floor
+
+    lines = []
+    within = protocols.get("within_series")
+    loso = protocols.get("leave_series_out")
+    if within:
+        g = within["groups"]
+        lines.append(
+            f"within-series hold-out ({100 * within['fraction']:g} % of the pose groups of every "
+            f"training series held out, seed {within['seed']}; calibrated on the rest):"
+        )
+        lines.append(f"  {'series':6s} {'groups':>11s} {'n test':>7s} {'rms':>7s} [mm]")
+        for k, v in within["test"].items():
+            held = f"{g[k]['held_out']}/{g[k]['total']}"
+            lines.append(f"  {k:6s} {held:>11s} {v['n']:7d} {v['rms_mm']:7.3f}")
+        lines.append(
+            f"  {'pooled':6s} {'':>11s} {within['pooled']['n']:7d} "
+            f"{within['pooled']['rms_mm']:7.3f}"
+        )
+    if loso:
+        lines.append(
+            "leave-series-out (train "
+            + ",".join(loso["train"])
+            + "; base re-fitted): "
+            + ", ".join(f"{k} {v['rms_mm']:.3f} mm" for k, v in loso["test"].items())
+        )
+    floors = protocols.get("repeatability_floor", {})
+    if floors and (within or loso):
+        lines.append(
+            "repeatability floor (3-D scatter of revisited poses): "
+            + ", ".join(f"{k} {format_floor(v)}" for k, v in floors.items())
+        )
+    return lines
 
 
 def format_table(
@@ -385,6 +518,31 @@ def register(sub: Any) -> None:
         "--harmonics",
         metavar="J,...",
         help="also a first-harmonic angle error (a sin q + b cos q) of these joints, e.g. 1",
+    )
+    s.add_argument(
+        "--parallel-axes",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also fit Hayati's parallel-axis beta (a tilt about the link's y axis) of every row "
+        "whose consecutive joint axes are nominally parallel (UR10: rows 2, 3), chosen "
+        "automatically; carried by model.toml and calibration.json"
+        + (" (default)" if PARALLEL_AXES_DEFAULT else " (default: off)"),
+    )
+    s.add_argument(
+        "--holdout-groups",
+        type=float,
+        metavar="F",
+        help="also the within-series protocol: hold out a random fraction F (e.g. 0.2) of the "
+        "pose groups of every training series, calibrate on the rest, print the held-out RMS "
+        "per series and pooled beside --test (recorded in calibration.json protocols); "
+        "--test may then be left out",
+    )
+    s.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="seed of the --holdout-groups split (default 0)",
     )
     s.add_argument(
         "--residual",
