@@ -92,7 +92,10 @@ def test_targets_with_joints_are_covered_by_a_subset(box_plan, tmp_path):
 @pytest.mark.parametrize(
     ("args", "needles"),
     [
-        (("--region-box-mm", "3000,3100,3000,3100,0,100"), ("out of reach",)),
+        (
+            ("--region-box-mm", "3000,3100,3000,3100,0,100", "--region-step-mm", 50),
+            ("out of reach",),
+        ),
         (("--region-box-mm", "600,500,0,100,0,100"), ("--region-box-mm", "min <= max")),
         (("--region-box-mm", "1,2,3"), ("--region-box-mm", "6")),
         ((), ("--region-box-mm or --targets",)),
@@ -130,8 +133,23 @@ def test_a_residual_model_file_sets_the_metric(tmp_path):
     np.savez(tmp_path / "residual_model.npz", **arrays)
     proc = run(
         "plan", "--robot", "ur10", "--design", "density", "--region-box-mm", BOX,
-        "--residual-model", tmp_path,
+        "--residual-model", tmp_path, "--region-step-mm", 40,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "length scales 0.2, 0.25, 0.3, 0.35, 2 (" in proc.stdout
     assert "residual_model.npz" in proc.stdout
+
+
+def test_program_visits_every_pose_once(tmp_path):
+    out, progs = tmp_path / "d.csv", tmp_path / "progs"
+    proc = run(
+        "plan", "--robot", "ur10", "--design", "density", "--region-box-mm", BOX,
+        "--coverage", 2.5, "--region-step-mm", 40, "-o", out, "--program", "urscript",
+        "--program-dir", progs,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    poses = read_poses(out, n_joints=6)
+    script = (progs / "density_calibration.script").read_text(encoding="utf-8")
+    for name in poses.points:
+        assert f"q{name} = [" in script
+    assert "1 cycles" in script

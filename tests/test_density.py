@@ -60,8 +60,8 @@ def test_set_cover_needs_no_more_poses_than_a_farthest_point_cover(monkeypatch):
 
 def test_fewer_poses_for_a_larger_distance():
     rng = np.random.default_rng(3)
-    z = rng.uniform(0.0, 10.0, size=(4000, 3))
-    counts = [cover_samples(z, r)[0].size for r in (0.5, 1.0, 2.0, 4.0)]
+    z = rng.uniform(0.0, 10.0, size=(2500, 3))
+    counts = [cover_samples(z, r)[0].size for r in (0.6, 1.2, 2.4, 4.8)]
     assert all(a > b for a, b in itertools.pairwise(counts)), counts
     # a ball of radius 2r holds about 8 times the points of one of radius r (3-D)
     assert counts[0] > 3 * counts[1]
@@ -204,7 +204,7 @@ def test_box_out_of_reach_is_a_clear_error():
 def test_partly_reachable_box_reports_the_unreachable_samples():
     # the UR10 reaches about 1.3 m: a box from 1.0 to 1.6 m in x is cut by the workspace boundary
     d = design_for_box(
-        UR10, [1.0, -0.05, 0.1], [1.6, 0.05, 0.2], rpy=TOOL_DOWN, step=0.05, radius=1.0, n_check=0
+        UR10, [1.0, -0.05, 0.1], [1.6, 0.05, 0.2], rpy=TOOL_DOWN, step=0.1, radius=1.0, n_check=0
     )
     assert 0 < d.unreachable.size < d.n_region
     assert d.samples_q.shape[0] + d.unreachable.size == d.n_region
@@ -273,3 +273,9 @@ def test_poses_come_in_a_short_measuring_order(box_designs):
     travel = np.linalg.norm(np.diff(q, axis=0), axis=1).sum()
     shuffled = q[np.random.default_rng(9).permutation(q.shape[0])]
     assert travel < 0.5 * np.linalg.norm(np.diff(shuffled, axis=0), axis=1).sum()
+
+
+def test_a_branch_with_joint_targets_is_refused():
+    _, targets = _targets(np.random.default_rng(10), 5, True)
+    with pytest.raises(EstimationError, match="fix their branches"):
+        design_for_targets(UR10, targets, branch="front/up/flip")

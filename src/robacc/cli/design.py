@@ -129,16 +129,61 @@ def cli_density(model: RobotModel, args: argparse.Namespace, say: Callable[[str]
         where = f"the targets of {targets}" + (
             " (their joints)" if poses.q is not None else " (IK)"
         )
+    # written before anything is printed, so that a closed pipe (| head) cannot cost the files
+    written = _write_density(args, design)
+    for line in density_summary(model.name, where, design, args.time_per_pose_s):
+        say(line)
+    for line in written:
+        say(line)
+    return 0
+
+
+def _write_density(args: argparse.Namespace, design: Any) -> list[str]:
+    """The Poses CSV (with ``covers``) and, with ``--program``, a robot program that visits the
+    poses once in their order by joint moves (one branch); every output is checked before the
+    first is written. Returns the ``wrote ...`` lines."""
+    from pathlib import Path
+
+    written: list[str] = []
+    options: dict[str, Any] = {}
+    dialect = getattr(args, "program", None)
+    if dialect:
+        from robacc.cli.plan import _program_dir
+        from robacc.io import programs
+        from robacc.io.atomic import check_distinct, check_output_dir, check_output_file
+
+        name = {"rapid": "module"}.get(dialect, "name")
+        options = {
+            name: "DensityCalibration" if dialect == "rapid" else "density_calibration",
+            "cycles": 1,
+            "sequence": design.poses.points,
+            "motion": "axis",
+            "title": f"robacc plan --design density: {design.n_poses} calibration poses",
+        }
+        make: Any = {
+            "krl": programs.krl_program,
+            "rapid": programs.rapid_program,
+            "urscript": programs.urscript_program,
+        }[dialect]
+        out_dir = _program_dir(args)
+        check_output_dir(out_dir)
+        files = [out_dir / f for f in make(design.poses, **options)]
+        outs: dict[str, str | Path | None] = {"-o": args.output}
+        outs.update({f"--program {p.name}": p for p in files})
+        check_distinct(outs, {"--robot": args.robot, "--targets": args.targets})
+        for p in files:
+            check_output_file(p)
     if getattr(args, "output", None):
-        # written before anything is printed, so that a closed pipe (| head) cannot cost the file
         from robacc.io import write_poses
 
         write_poses(args.output, design.poses, extra_columns={"covers": design.covers})
-    for line in density_summary(model.name, where, design, args.time_per_pose_s):
-        say(line)
-    if getattr(args, "output", None):
-        say(f"wrote {args.output}")
-    return 0
+        written.append(f"wrote {args.output}")
+    if dialect:
+        from robacc.io.programs import write_program
+
+        out = write_program(design.poses, _program_dir(args), dialect=dialect, **options)
+        written += [f"wrote {p}" for p in out]
+    return written
 
 
 def _check_density_outputs(args: argparse.Namespace) -> None:
@@ -247,7 +292,9 @@ def density_summary(
     d: Any = design
     ell = ", ".join(f"{v:.3g}" for v in d.metric.length_scales)
     joints = ",".join(f"q{j + 1}" for j in d.metric.joints)
-    reach = f"{d.samples_q.shape[0]} reachable in branch {d.branch}"
+    reach = f"{d.samples_q.shape[0]} reachable " + (
+        "(one IK solution followed by continuity)" if d.branch == "-" else f"in branch {d.branch}"
+    )
     lines = [
         f"{robot}: density design over {where}: {d.n_region} samples, {reach}",
         f"metric: sin/cos of {joints} over length scales {ell} ({d.metric.source})",

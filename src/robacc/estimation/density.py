@@ -361,33 +361,38 @@ def _labels(model: RobotModel, q: FloatArray) -> NDArray[np.str_]:
 
 def _seed_solution(
     model: RobotModel, T: FloatArray, branch: str | None, rng: np.random.Generator
-) -> tuple[FloatArray, str] | None:
-    """The IK solution of one pose inside the limits: ``branch`` if given, else front/up first,
-    then the largest smallest singular value of the scaled Jacobian."""
+) -> tuple[int, FloatArray, str] | None:
+    """The first pose of ``T (c, 4, 4)`` with an IK solution inside the limits, and its solution:
+    ``branch`` if given, else front/up first, then the largest relative smallest singular value of
+    the scaled Jacobian. 48 random starts per pose (inside the limits clipped to +-pi), all poses
+    solved together (damped least squares, as :func:`robacc.kinematics.ik.ik_numeric` does one
+    start at a time)."""
     from robacc.kinematics.chain import jacobian_joints
 
-    # 48 random starts inside the limits (clipped to +-pi), solved together (as ik_numeric does
-    # one at a time)
+    c, n_starts = T.shape[0], 48
     lim = np.clip(model.joint_limits, -np.pi, np.pi)
-    q0 = rng.uniform(lim[:, 0], lim[:, 1], size=(48, model.n_joints))
-    qs, err = _dls(model, np.broadcast_to(T, (48, 4, 4)), q0, 80)
-    qs = _into_limits(model, qs[err < IK_TOL])
-    qs = qs[model.within_limits(qs)]
-    if qs.shape[0] == 0:
-        return None
-    labels = _labels(model, qs)
-    J = np.array(jacobian_joints(model, qs, orientation=True))
-    J[:, :3, :] /= max(float(np.abs(model.dh[:, 1:3]).sum()), 0.05)  # m -> rad at arm size
-    s = np.linalg.svd(J, compute_uv=False)
-    score = s[:, -1] / s[:, 0]
-    if branch is not None:
-        score = np.where(labels == branch, score + 10.0, -np.inf)
-    else:
-        score = score + 4.0 * np.char.startswith(labels.astype(str), "front/up")
-    best = int(np.argmax(score))
-    if not np.isfinite(score[best]):
-        return None
-    return qs[best], str(labels[best])
+    q0 = rng.uniform(lim[:, 0], lim[:, 1], size=(c * n_starts, model.n_joints))
+    qs, err = _dls(model, np.repeat(T, n_starts, axis=0), q0, 80)
+    qs = _into_limits(model, qs)
+    good = (err < IK_TOL) & model.within_limits(qs)
+    owner = np.repeat(np.arange(c), n_starts)
+    for k in range(c):
+        qk = qs[good & (owner == k)]
+        if qk.shape[0] == 0:
+            continue
+        labels = _labels(model, qk)
+        J = np.array(jacobian_joints(model, qk, orientation=True))
+        J[:, :3, :] /= max(float(np.abs(model.dh[:, 1:3]).sum()), 0.05)  # m -> rad at arm size
+        sv = np.linalg.svd(J, compute_uv=False)
+        score = sv[:, -1] / sv[:, 0]
+        if branch is not None:
+            score = np.where(labels == branch, score + 10.0, -np.inf)
+        else:
+            score = score + 4.0 * np.char.startswith(labels.astype(str), "front/up")
+        best = int(np.argmax(score))
+        if np.isfinite(score[best]):
+            return k, qk[best], str(labels[best])
+    return None
 
 
 def _seed_candidates(key: FloatArray, n: int = 9) -> list[int]:
@@ -448,20 +453,17 @@ def solve_in_branch(
     T = np.asarray(T_base_tcp, dtype=float)
     rng = np.random.default_rng(0) if rng is None else rng
     key = _pose_key(T)
-    seed = None
-    for i0 in _seed_candidates(key):
-        seed = _seed_solution(model, T[i0], branch, rng)
-        if seed is not None:
-            break
+    cands = _seed_candidates(key)
+    seed = _seed_solution(model, T[cands], branch, rng)
     if seed is None:
         where = f" in branch {branch}" if branch else ""
         c = np.round(T[:, :3, 3].mean(axis=0) * 1e3, 1).tolist()
         raise ReachabilityError(
-            f"{model.name}: none of {len(_seed_candidates(key))} poses spread over the region "
+            f"{model.name}: none of {len(cands)} poses spread over the region "
             f"(centre {c} mm) has an IK solution{where} inside the joint limits: the region is "
             "out of reach (check the box, the units and --rpy-deg)"
         )
-    q0, label = seed
+    i0, q0, label = cands[seed[0]], seed[1], seed[2]
     n = T.shape[0]
     q = np.full((n, model.n_joints), np.nan)
     ok = np.zeros(n, dtype=bool)
@@ -777,6 +779,11 @@ def design_for_targets(
     if len(targets) == 0:
         raise EstimationError("Expected at least one target pose, got an empty list")
     if targets.q is not None:
+        if branch is not None:
+            raise EstimationError(
+                "the targets carry joints, which fix their branches: drop the branch, or the "
+                "joint columns"
+            )
         q = np.asarray(targets.q, dtype=float)
         if q.shape[1] != model.n_joints:
             raise EstimationError(f"Expected {model.n_joints} joints per target, got {q.shape[1]}")
