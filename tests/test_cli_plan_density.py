@@ -153,3 +153,15 @@ def test_program_visits_every_pose_once(tmp_path):
     for name in poses.points:
         assert f"q{name} = [" in script
     assert "1 cycles" in script
+
+
+def test_box_as_six_numbers_with_a_negative_one(tmp_path):
+    out = tmp_path / "d.csv"
+    proc = run(
+        "plan", "--robot", "ur10", "--design", "density", "--region-box-mm", -80, 80, 520, 680,
+        170, 330, "--coverage", 3, "--region-step-mm", 40, "-o", out,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "x -80.0..80.0, y 520.0..680.0" in proc.stdout
+    p = read_poses(out, n_joints=6).p_base
+    assert p[:, 0].min() >= -0.08 - 1e-9 and p[:, 1].min() >= 0.52 - 1e-9

@@ -220,10 +220,12 @@ def _parse_floats(text: str, n: int, option: str, unit: str) -> list[float]:
     return values
 
 
-def _parse_box(text: str) -> tuple[list[float], list[float]]:
-    """``xmin,xmax,ymin,ymax,zmin,zmax`` [mm] -> lower and upper corner [m]."""
+def _parse_box(given: str | list[str]) -> tuple[list[float], list[float]]:
+    """``xmin,xmax,ymin,ymax,zmin,zmax`` [mm] (one string, or tokens to join by commas) -> lower
+    and upper corner [m]."""
     from robacc.errors import EstimationError
 
+    text = given if isinstance(given, str) else ",".join(t.strip(",") for t in given)
     v = _parse_floats(text, 6, "--region-box-mm", "mm")
     lo, hi = [v[0] * 1e-3, v[2] * 1e-3, v[4] * 1e-3], [v[1] * 1e-3, v[3] * 1e-3, v[5] * 1e-3]
     if any(b < a for a, b in zip(lo, hi, strict=True)) or max(abs(x) for x in v) > 1e5:

@@ -87,8 +87,10 @@ def _register_density(s: Any) -> None:
     g = s.add_argument_group("--design density (docs/design.md)")
     g.add_argument(
         "--region-box-mm",
+        nargs="+",
         metavar="XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX",
-        help="work region: a TCP box in the base frame [mm], held at --rpy-deg (default tool down)",
+        help="work region: a TCP box in the base frame [mm], held at --rpy-deg (default tool "
+        "down); six numbers, by commas or spaces",
     )
     g.add_argument(
         "--targets", type=path, help="work region: a Poses CSV of targets (joints used if given)"
