@@ -267,7 +267,13 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
     ``--compliance`` estimates the gravity compliance of joints 2, 3 and the tilt of the mounting
     (``base_tilt`` of :func:`calibrate`) unless ``--no-base-tilt``. ``--orientation-scale`` [m/rad]
     adds the T-Mac orientation residuals with that weight (0, the default, fits positions only;
-    :data:`ORIENTATION_SCALE` is the noise ratio).
+    :data:`ORIENTATION_SCALE` is the noise ratio). ``--parallel-axes`` adds Hayati's beta of the
+    rows with nominally parallel axes (:data:`PARALLEL_AXES_DEFAULT` without the flag).
+
+    Protocols: ``--test`` series are held out whole (leave-series-out: only their base re-fitted);
+    ``--holdout-groups F [--seed N]`` also runs the within-series hold-out of a fraction of the
+    pose groups of every training series (:mod:`robacc.estimation.protocols`). Both are printed
+    with the repeatability floor of every series and recorded in calibration.json ``protocols``.
     """
     from robacc.io.calibration_file import write_calibration
     from robacc.io.model_file import load_model
