@@ -40,8 +40,9 @@ def _run_module() -> ModuleType:
 
 def task_study(n_trials: int = N_TRIALS, n_loop: int = N_LOOP) -> Any:
     """The 9-point ``joint`` study (KUKA, Tab 3.3 magnitudes with random signs, random instrument
-    placements, the paper's noise, 30 cycles): :func:`robacc.studies.monte_carlo.run_study` on ``n_trials``
-    trials in chunks of 5000, against :func:`robacc.studies.monte_carlo.run_study_loop` (scipy
+    placements, the paper's noise, 30 cycles): :func:`robacc.studies.monte_carlo.run_study` on
+    ``n_trials`` trials in chunks of 5000 (on every core, and in one process), against
+    :func:`robacc.studies.monte_carlo.run_study_loop` (scipy
     ``least_squares`` per trial, the same draws) timed on the first ``n_loop`` trials and scaled.
 
     The check compares every implementation's first ``n_loop`` trials with the vectorised study of
@@ -58,6 +59,9 @@ def task_study(n_trials: int = N_TRIALS, n_loop: int = N_LOOP) -> Any:
 
     def vectorised() -> Any:
         return run_study(n_trials=n_trials, rng=np.random.default_rng(SEED), **common)
+
+    def vectorised_one_worker() -> Any:
+        return run_study(n_trials=n_trials, rng=np.random.default_rng(SEED), workers=1, **common)
 
     def loop_scipy() -> Any:
         return run_study_loop(n_trials=n_loop, rng=np.random.default_rng(SEED), **common)
@@ -114,7 +118,15 @@ def task_study(n_trials: int = N_TRIALS, n_loop: int = N_LOOP) -> Any:
             vectorised,
             n_trials,
             repeats=3,
-            note="batched LM over chunks of 5000 trials; includes drawing, simulation, statistics",
+            note="batched LM over chunks of 5000 trials on every core (workers=None); includes "
+            "drawing, simulation, statistics",
+        ),
+        Implementation(
+            "robacc run_study (1 worker)",
+            vectorised_one_worker,
+            n_trials,
+            repeats=1,
+            note="the same in one process (workers=1): the per-core speed; identical results",
         ),
         Implementation(
             "scipy least_squares per trial (loop)",

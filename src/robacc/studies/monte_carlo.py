@@ -1014,10 +1014,9 @@ def _invert_rigid(T: FloatArray) -> FloatArray:
 
 
 def _positioning_error(T_base_tracker: FloatArray, X_M: FloatArray, X_n: FloatArray) -> FloatArray:
-    p_base = (
-        np.einsum("mij,mnj->mni", T_base_tracker[:, :3, :3], X_M) + T_base_tracker[:, None, :3, 3]
-    )
-    return np.asarray(np.linalg.norm(X_n - p_base, axis=-1), dtype=float)
+    p_base = X_M @ np.swapaxes(T_base_tracker[:, :3, :3], 1, 2) + T_base_tracker[:, None, :3, 3]
+    d = X_n - p_base
+    return np.asarray(np.sqrt(np.einsum("mni,mni->mn", d, d)), dtype=float)
 
 
 def _simulate_chunk(
