@@ -98,3 +98,30 @@ def test_within_series_holdout_closed_loop(ur10):
     # 3-D noise of 10 um per axis is 17 um; the fit adds a little to the held-out rows
     assert 0.010 < hold.pooled["rms_mm"] < 0.030
     assert hold.floors["S1"]["floor_mm"] == pytest.approx(np.sqrt(3) * 0.010, rel=0.3)
+
+
+def test_within_series_holdout_splits_the_orientations_too(ur10):
+    """Measured orientations are split with their rows (calibrate checks their shapes)."""
+    from robacc.kinematics.chain import fk
+
+    rng = np.random.default_rng(9)
+    rows = ur10.rows.copy()
+    rows[1, 2] += 0.3e-3
+    rows[-1] = [0.0, 0.09, 0.004, 0.0]
+    truth = ur10.with_rows(rows)
+    series, rotations = [], {}
+    for name, shift in (("S1", (2.0, 0.5, -0.4)), ("S2", (1.0, -1.0, 0.2))):
+        q = _revisited(rng, 40, 2)
+        T = fk(truth, q)
+        series.append((name, q, T[:, :3, 3] + np.asarray(shift)))
+        rotations[name] = T[:, :3, :3]
+    hold = within_series_holdout(
+        ur10,
+        series,
+        fraction=0.25,
+        rng=np.random.default_rng(0),
+        probe0=(0, 0, 0.09),
+        rotations=rotations,
+    )
+    assert hold.result.R_flange_probe is not None
+    assert hold.pooled["rms_mm"] < 1e-6 and hold.pooled["n"] == 2 * 2 * 10
