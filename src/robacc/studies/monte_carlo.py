@@ -785,6 +785,8 @@ class _OffsetChain:
     ca: tuple[float, ...]
     sa: tuple[float, ...]
     s5: FloatArray  # (n, 3) TCP in frame 5
+    p0: FloatArray  # (n, 3) TCP at zero offsets, base frame
+    A0: FloatArray  # (n, 3, 4) its joint columns
 
     @classmethod
     def of(cls, model: RobotModel, q: FloatArray) -> _OffsetChain | None:
@@ -802,6 +804,8 @@ class _OffsetChain:
         s5 = np.einsum("nji,nj->ni", R5, frames[-1][3].T - frames[4][3].T)
         theta0 = model.rows[None, 1:5, 0] + q[:, 1:5]
         rows = model.rows[1:5]
+        p0 = frames[-1][3].T.copy()
+        A0 = np.stack([np.cross(frames[i][2].T, p0 - frames[i][3].T) for i in range(4)], axis=-1)
         return cls(
             R1=rot(0),
             o1=frames[0][3].T.copy(),
@@ -812,10 +816,16 @@ class _OffsetChain:
             ca=tuple(math.cos(v) for v in rows[:, 3]),
             sa=tuple(math.sin(v) for v in rows[:, 3]),
             s5=s5,
+            p0=p0,
+            A0=A0,
         )
 
-    def in_tracker(self, R: FloatArray, t: FloatArray, th: FloatArray) -> tuple[FloatArray, ...]:
+    def in_tracker(
+        self, R: FloatArray, t: FloatArray, th: FloatArray | None
+    ) -> tuple[FloatArray, ...]:
         """TCP and joint columns in the tracker frame, ``T = [R, t]`` (m, 3, 3), (m, 3).
+
+        ``th=None``: zero offsets, the shared nominal chain rotated into each trial's frame.
 
         The work arrays are (3, n, m): trials last, so that every elementwise operation runs
         over the long trial axis (a per-trial factor broadcasts along the configurations).
@@ -827,6 +837,9 @@ class _OffsetChain:
         A : ndarray, shape (3, 4, n, m)
             ``R dp/d(dtheta_k)`` [m/rad] for joints 2..5.
         """
+        if th is None:
+            pred0 = np.einsum("mij,nj->inm", R, self.p0) + t.T[:, None, :]
+            return pred0, np.einsum("mij,njk->iknm", R, self.A0)
         x, y, z = (np.einsum("mij,nj->inm", R, self.R1[:, :, c]) for c in range(3))
         o = np.einsum("mij,nj->inm", R, self.o1) + t.T[:, None, :]
         cth, sth = np.cos(th).T, np.sin(th).T  # (4, m)
@@ -845,6 +858,10 @@ class _OffsetChain:
                 o = o + self.a[k] * xn
             if self.sa[k] == 0.0 and self.ca[k] == 1.0:
                 y = yr
+            elif abs(self.ca[k]) < 1e-15:
+                # a twist of +-90 deg: cos is 6e-17 from the rounding of pi/2; taken as 0 (a
+                # change far below the rounding of the sums it would enter)
+                y, z = (z, -yr) if self.sa[k] > 0.0 else (-z, yr)
             else:
                 y, z = self.ca[k] * yr + self.sa[k] * z, self.ca[k] * z - self.sa[k] * yr
             x = xn
@@ -863,7 +880,7 @@ def _joint_model_fast(
     chain: _OffsetChain,
     R: FloatArray,
     t: FloatArray,
-    th: FloatArray,
+    th: FloatArray | None,
     X_M: FloatArray,
     c: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -967,7 +984,7 @@ def _solve_joint_batch(
         # at the start every trial has zero offsets: the shared nominal kinematics, once
         th_eval = None if first[0] else th
         first[0] = False
-        if th_eval is not None and chain is not None:
+        if chain is not None:
             return _joint_model_fast(chain, R, t, th_eval, X_M[act], c_all[act])
         return _joint_model(model, q, R, t, th_eval, X_M[act], c_all[act])
 
