@@ -279,3 +279,9 @@ def test_a_branch_with_joint_targets_is_refused():
     _, targets = _targets(np.random.default_rng(10), 5, True)
     with pytest.raises(EstimationError, match="fix their branches"):
         design_for_targets(UR10, targets, branch="front/up/flip")
+
+
+def test_a_box_of_one_point_is_one_pose():
+    d = design_for_box(UR10, CENTRE, CENTRE, rpy=TOOL_DOWN, n_check=0)
+    assert d.n_region == 1 and d.n_poses == 1 and d.max_distance == 0.0
+    np.testing.assert_allclose(d.poses.p_base[0], CENTRE, atol=1e-9)

@@ -21,10 +21,11 @@ that takes.
   limits are reported as unreachable, not covered.
 - cover: greedy set cover over the samples (candidate calibration poses are the samples
   themselves, so every pose is reachable, in the limits and in the branch): repeatedly take the
-  sample whose ball of the coverage radius holds the most uncovered samples (lazy evaluation on a
-  heap, neighbours from a k-d tree), then drop poses whose samples are all covered twice. Cost
-  ``O(n log n + n b)`` for ``n`` samples with ``b`` neighbours each; when the balls are huge (few
-  poses) a farthest-point cover, ``O(n k)``, is used instead. Every sample is then within the
+  sample whose ball of the coverage radius holds the most uncovered samples (exact gains updated
+  as samples are covered, neighbours from a k-d tree), then drop poses whose samples are all
+  covered twice. Cost ``O(n log n + n b)`` for ``n`` samples with ``b`` neighbours each, plus one
+  ``argmax`` over ``n`` gains per pose; when the balls are huge (few poses) a farthest-point
+  cover, ``O(n k)``, is used instead. Every sample is then within the
   radius of a pose by construction (checked, not assumed).
 
 SI throughout: positions [m], angles [rad]; distances in the scaled feature metric are unitless.
@@ -32,7 +33,6 @@ SI throughout: positions [m], angles [rad]; distances in the scaled feature metr
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -208,38 +208,50 @@ def _neighbour_graph(z: FloatArray, radius: float) -> tuple[IntArray, IntArray] 
 
     n = z.shape[0]
     tree = cKDTree(z)
-    n_pairs = int(tree.count_neighbors(tree, radius))  # ordered pairs, self included
+    # ordered pairs (self included), estimated from every ~n/2000-th ball: an exact dual-tree
+    # count costs as much as the pairs themselves
+    probe = z[:: max(1, n // 2000)]
+    n_pairs = float(tree.query_ball_point(probe, radius, return_length=True).mean()) * n
     if n_pairs > MAX_PAIRS:
         return None
+    from scipy.sparse import csr_matrix
+
     pairs = tree.query_pairs(radius, output_type="ndarray")
     rows = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
     cols = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
-    order = np.argsort(rows, kind="stable")
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
-    return indptr, cols[order].astype(np.int64)
+    # the CSR conversion groups by row in linear time (no sort needed)
+    g = csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
+    return g.indptr.astype(np.int64), g.indices.astype(np.int64)
+
+
+def _rows_of(indptr: IntArray, indices: IntArray, rows: IntArray) -> IntArray:
+    """The concatenated neighbour lists of ``rows`` (a vectorised CSR row gather)."""
+    starts = indptr[rows]
+    lens = indptr[rows + 1] - starts
+    offsets = np.repeat(starts - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))
+    return indices[offsets]
 
 
 def _greedy_set_cover(indptr: IntArray, indices: IntArray) -> list[int]:
-    """Greedy set cover of all rows by the balls ``indices[indptr[i]:indptr[i+1]]`` (lazy heap)."""
+    """Greedy set cover of all rows by the balls ``indices[indptr[i]:indptr[i+1]]``.
+
+    Each step takes the ball with the most uncovered rows (the lowest index among ties); the gains
+    are kept exact by subtracting every newly covered row from the balls that hold it (the graph
+    is symmetric: those are its own neighbours), so a step costs one ``argmax`` over the gains.
+    """
     n = indptr.size - 1
+    gain = np.diff(indptr).astype(np.int64)
     covered = np.zeros(n, dtype=bool)
-    heap = [(-int(indptr[i + 1] - indptr[i]), i) for i in range(n)]
-    heapq.heapify(heap)
     chosen: list[int] = []
     left = n
     while left:
-        _, i = heapq.heappop(heap)
+        i = int(np.argmax(gain))
         ball = indices[indptr[i] : indptr[i + 1]]
-        gain = int(np.count_nonzero(~covered[ball]))
-        if gain == 0:
-            continue
-        if heap and gain < -heap[0][0]:
-            heapq.heappush(heap, (-gain, i))  # stale: its ball has been partly covered since
-            continue
+        new = ball[~covered[ball]]
+        covered[new] = True
+        left -= new.size
         chosen.append(i)
-        covered[ball] = True
-        left -= gain
+        np.subtract.at(gain, _rows_of(indptr, indices, new), 1)
     return _prune(indptr, indices, chosen)
 
 
@@ -624,14 +636,13 @@ def _tour(q: FloatArray) -> IntArray:
     if k > MAX_TOUR or k < 3:
         return np.arange(k)
     order = np.empty(k, dtype=np.int64)
-    left = np.ones(k, dtype=bool)
+    sq = (q**2).sum(axis=1)  # |q_j - q_i|^2 = |q_j|^2 - 2 q_j.q_i + |q_i|^2: one product a step
     i = int(np.argmin(q[:, 0]))
     for n in range(k):
-        order[n], left[i] = i, False
-        if n == k - 1:
-            break
-        d = np.where(left, ((q - q[i]) ** 2).sum(axis=1), np.inf)
-        i = int(np.argmin(d))
+        order[n] = i
+        sq[i] = np.inf
+        if n < k - 1:
+            i = int(np.argmin(sq - 2.0 * (q @ q[i])))
     return order
 
 
@@ -710,10 +721,8 @@ def _auto_step(
 ) -> float:
     """The grid step [m] whose median neighbour spacing (scaled) is ``radius / 2``."""
     step0 = default_step(lo, hi, 4000)
-    ext = hi - lo
-    dim = max(int(np.count_nonzero(ext > 0)), 1)
-    if dim == 0 or np.all(ext == 0):
-        return step0
+    if np.all(hi == lo):
+        return step0  # one point: no grid to space
     p = box_samples(lo, hi, step0)
     q, ok, _ = solve_in_branch(model, _frames(p, R), branch=branch, rng=rng)
     h = grid_spacing(metric, np.where(ok[:, None], q, np.nan), _grid_counts(lo, hi, step0))
