@@ -8,6 +8,7 @@ consume. SI units (metres, radians) throughout; file formats with mm and degrees
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,7 +65,21 @@ class PoseSet:
         return len(self.points)
 
     def index(self, point: str) -> int:
-        return self.points.index(point)
+        """Row of the pose named ``point`` (a dict built once: O(1) per call).
+
+        Raises
+        ------
+        ValueError
+            No pose of that name (as ``tuple.index``).
+        """
+        lookup: dict[str, int] | None = self.__dict__.get("_lookup")
+        if lookup is None:
+            lookup = {p: i for i, p in enumerate(self.points)}
+            object.__setattr__(self, "_lookup", lookup)  # a cache, not a field
+        try:
+            return lookup[point]
+        except (KeyError, TypeError):
+            raise ValueError(f"{point!r} is not in the poses") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,7 +116,7 @@ class Measurements:
 
     def __post_init__(self) -> None:
         m = len(self.point)
-        object.__setattr__(self, "point", tuple(str(p) for p in self.point))
+        object.__setattr__(self, "point", tuple(map(str, self.point)))
         object.__setattr__(self, "cycle", _frozen(self.cycle, np.int64))
         object.__setattr__(self, "p_tracker", _frozen(self.p_tracker))
         object.__setattr__(self, "R_tracker", _frozen(self.R_tracker))
@@ -121,7 +136,57 @@ class Measurements:
 
     def names(self) -> list[str]:
         """Point names in order of first appearance."""
-        return list(dict.fromkeys(self.point))
+        return list(self.point_codes()[0])
+
+    def point_codes(self) -> tuple[tuple[str, ...], IntArray]:
+        """The distinct point names (order of first appearance) and, for each shot, the position
+        of its point among them, shape (m,). One pass over the shots, then cached: every grouping
+        (:func:`group_by_point`) afterwards costs a lookup per distinct name, not per shot."""
+        cached: tuple[tuple[str, ...], IntArray] | None = self.__dict__.get("_codes")
+        if cached is None:
+            lookup: dict[str, int] = {}
+            codes = np.fromiter(
+                (lookup.setdefault(p, len(lookup)) for p in self.point),
+                dtype=np.int64,
+                count=len(self.point),
+            )
+            cached = (tuple(lookup), _frozen(codes, np.int64))
+            object.__setattr__(self, "_codes", cached)  # a cache, not a field
+        return cached
+
+    def take(self, idx: IntArray) -> Measurements:
+        """The shots ``idx`` (shot indices, shape (k,)), every per-shot field alike, in that order.
+
+        The point codes (:meth:`point_codes`), when computed, carry over (vectorised, in the order
+        of first appearance among the shots taken).
+        """
+        idx = np.asarray(idx, dtype=np.int64)
+
+        def pick(a: NDArray[Any] | None) -> NDArray[Any] | None:
+            return None if a is None else a[idx]
+
+        point = self.point
+        out = Measurements(
+            point=tuple([point[i] for i in idx.tolist()]),
+            cycle=self.cycle[idx],
+            p_tracker=self.p_tracker[idx],
+            R_tracker=pick(self.R_tracker),
+            q=pick(self.q),
+            temperature_c=pick(self.temperature_c),
+            source=self.source,
+            rows=pick(self.rows),
+        )
+        cached = self.__dict__.get("_codes")
+        if cached is not None and idx.size:
+            distinct, codes = cached
+            sub = codes[idx]
+            present, first = np.unique(sub, return_index=True)
+            order = present[np.argsort(first, kind="stable")]
+            remap = np.full(len(distinct), -1, dtype=np.int64)
+            remap[order] = np.arange(len(order))
+            new = (tuple(distinct[c] for c in order.tolist()), _frozen(remap[sub], np.int64))
+            object.__setattr__(out, "_codes", new)
+        return out
 
     def select(self, point: str) -> NDArray[np.bool_]:
         """Boolean mask of the shots of one point (one pass over the shots: for many points use
@@ -181,6 +246,21 @@ class PointGroups:
             out[has] = sums / self.counts[has].reshape(-1, *([1] * (v.ndim - 1)))
         return out
 
+    def median(self, values: FloatArray) -> FloatArray:
+        """Per-point median of per-shot ``values`` (shape ``(m,)`` or ``(m, k)``, per column),
+        shape ``(n,)`` or ``(n, k)``; NaN for a point without shots or with a NaN among them.
+
+        Equal to ``np.median(values[self.shots(i)], axis=0)`` for every point, bit for bit (the
+        middle element, or the mean of the two middle ones), in one sort of all the shots.
+        """
+        v = np.asarray(values, dtype=float)
+        shots = v[self.order]
+        if v.ndim == 1:
+            return grouped_median(shots, self.counts)
+        cols = shots.reshape(len(shots), -1)
+        out = np.stack([grouped_median(cols[:, k], self.counts) for k in range(cols.shape[1])], 1)
+        return out.reshape(len(self.points), *v.shape[1:])
+
     def spread(self, values: FloatArray) -> FloatArray:
         """Per-shot ``values`` (shape ``(m, ...)``) minus their point's mean; NaN for other shots."""
         v = np.asarray(values, dtype=float)
@@ -211,18 +291,85 @@ def group_by_point(meas: Measurements, points: list[str] | tuple[str, ...]) -> P
     lookup = {p: i for i, p in enumerate(names)}
     if len(lookup) != len(names):
         raise ValueError("Expected unique point names")
-    index = np.fromiter((lookup.get(p, -1) for p in meas.point), dtype=np.int64, count=len(meas))
-    counts = np.bincount(index[index >= 0], minlength=len(names)).astype(np.int64)
+    distinct, codes = meas.point_codes()
+    remap = np.fromiter((lookup.get(p, -1) for p in distinct), dtype=np.int64, count=len(distinct))
+    index = remap[codes] if len(codes) else np.zeros(0, dtype=np.int64)
+    return groups_from_index(names, index)
+
+
+def groups_from_index(points: tuple[str, ...], index: IntArray) -> PointGroups:
+    """The :class:`PointGroups` of shots whose point is ``points[index[i]]`` (-1: left out).
+
+    Parameters
+    ----------
+    points : tuple of str, length n
+        Unique point names.
+    index : ndarray of int, shape (m,)
+        Position in ``points`` of each shot's point, or -1 for a shot to leave out.
+    """
+    index = np.asarray(index, dtype=np.int64)
+    counts = np.bincount(index[index >= 0], minlength=len(points)).astype(np.int64)
     kept = np.flatnonzero(index >= 0)
     order = kept[np.argsort(index[kept], kind="stable")]
     starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return PointGroups(
-        points=names,
+        points=tuple(points),
         index=_frozen(index, np.int64),
         counts=_frozen(counts, np.int64),
         order=_frozen(order, np.int64),
         starts=_frozen(starts, np.int64),
     )
+
+
+def grouped_median(values: FloatArray, counts: IntArray) -> FloatArray:
+    """Median of each run of ``values``: the first ``counts[0]`` values, the next ``counts[1]``, ...
+
+    Parameters
+    ----------
+    values : ndarray, shape (k,)
+        Values grouped in consecutive runs, ``k = counts.sum()``.
+    counts : ndarray of int, shape (n,)
+        Length of each run (0 allowed).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        ``np.median`` of each run, bit for bit (the middle value of the sorted run, or the mean
+        ``(a + b) / 2`` of the two middle ones, as numpy computes it); NaN for an empty run or a
+        run holding a NaN. No Python loop per run: the runs of one length are sorted as the rows
+        of one matrix (a campaign has a few distinct numbers of cycles), or, with many distinct
+        lengths, all values in one ``lexsort``.
+    """
+    v = np.asarray(values, dtype=float)
+    c = np.asarray(counts, dtype=np.int64)
+    out = np.full(len(c), np.nan)
+    if not v.size:
+        return out
+    starts = np.concatenate([[0], np.cumsum(c)[:-1]])
+    lengths = np.unique(c[c > 0])
+    if len(lengths) > 64:
+        return _grouped_median_lexsort(v, c, starts, out)
+    for k in lengths.tolist():
+        g = np.flatnonzero(c == k)
+        rows = np.sort(v[starts[g][:, None] + np.arange(k)], axis=1)  # NaN last, as in a sort
+        med = rows[:, (k - 1) // 2] if k % 2 else (rows[:, k // 2 - 1] + rows[:, k // 2]) / 2
+        out[g] = np.where(np.isnan(rows[:, -1]), np.nan, med)
+    return out
+
+
+def _grouped_median_lexsort(
+    v: FloatArray, c: IntArray, starts: IntArray, out: FloatArray
+) -> FloatArray:
+    """:func:`grouped_median` with one ``lexsort`` of all values (many distinct run lengths)."""
+    group = np.repeat(np.arange(len(c)), c)
+    srt = v[np.lexsort((v, group))]  # sorted within each run (NaN last)
+    has = c > 0
+    lo = srt[(starts + (c - 1) // 2)[has]]
+    hi = srt[(starts + c // 2)[has]]
+    med = np.where(c[has] % 2 == 1, lo, (lo + hi) / 2)
+    nan = np.isnan(srt[(starts + c - 1)[has]])  # a NaN sorts last in its run
+    out[has] = np.where(nan, np.nan, med)
+    return out
 
 
 PLANE_PREFIX = "BP_"

@@ -816,22 +816,15 @@ def gate_assessment(
 
     ``calibrated``: ``model`` is a calibrated one (``assess --calibration``), whose FK differs from
     the controller's that wrote the poses file by up to the accuracy class and the deviation bound.
+    Linear in the shots: the shots are grouped by pose once per screening stage
+    (:func:`robacc.datasets.group_by_point`).
 
     Raises
     ------
     ImplausibleError
         When a check fails and not ``accept``.
     """
-    from robacc.assessment.screening import (
-        Outlier,
-        ScreeningResult,
-        group_means,
-        group_shots,
-        screen_cycles,
-        screen_poses_against_fit,
-        subset,
-    )
-    from robacc.kinematics.chain import tcp_position
+    from robacc.assessment.screening import screen_cycles, screen_poses_against_fit
 
     tol = (
         (ACCURACY_CLASS_M, DEVIATION_ANGLE_RAD)
@@ -843,62 +836,84 @@ def gate_assessment(
     ).enforce(accept=accept)
     screening = screen_cycles(meas, exclude=not keep_outliers)
     # the campaign is judged without its outliers, kept (--keep-outliers) or not
-    kept = subset(meas, ~screening.outlier_mask)
-    names = [p for p in poses.points if p in set(kept.point)]
-    if poses.q is not None and len(names) >= 3:
-        idx = [poses.index(p) for p in names]
-        c = tcp_position(model, poses.q[idx])
-        _, groups = group_shots(kept.point, names)
-        m = group_means(kept.p_tracker, groups)
-        hits = screen_poses_against_fit(
-            p_commanded=c, p_measured=m, n_shots=[len(g) for g in groups]
-        )
-        if hits:
-            mask = np.zeros(len(meas), dtype=bool)
-            found = []
-            for i, rr, thr in hits:
-                shots = np.flatnonzero(np.asarray(meas.point, dtype=object) == names[i])
-                shots = shots[~screening.outlier_mask[shots]]
-                mask[shots] = True
-                for s in shots:
-                    row = None if meas.rows is None else int(meas.rows[s])
-                    at = f" (row {row})" if row is not None else ""
-                    found.append(
-                        Outlier(
-                            point=names[i],
-                            cycle=int(meas.cycle[s]),
-                            row=row,
-                            distance_mm=rr * 1e3,
-                            threshold_mm=thr * 1e3,
-                            reason=(
-                                f"{names[i]} cycle {int(meas.cycle[s])}{at} is {rr * 1e3:.3g} mm "
-                                f"from the rigid fit of the other poses (threshold "
-                                f"{thr * 1e3:.3g} mm)"
-                            ),
-                        )
-                    )
-            screening = screening.merged(
-                ScreeningResult(
-                    outliers=tuple(found),
-                    outlier_mask=mask,
-                    sigma_mm=screening.sigma_mm,
-                    excluded=screening.excluded,
+    if poses.q is not None:
+        names, c, m, groups = _kept_barycentres(model, poses, meas, screening.outlier_mask)
+        if len(names) >= 3:
+            hits = screen_poses_against_fit(
+                p_commanded=c, p_measured=m, n_shots=groups.counts.tolist()
+            )
+            if hits:
+                screening = screening.merged(_fit_outliers(meas, names, groups, hits, screening))
+                names, c, m, _ = _kept_barycentres(model, poses, meas, screening.outlier_mask)
+            plaus = plaus + check_campaign(
+                p_commanded=c,
+                p_measured=m,
+                names=names,
+                source=meas.source,
+                scatter_m=screening.sigma_mm * 1e-3,
+                model=model,
+            ).enforce(accept=accept)
+    return screening.apply(meas), AssessGate(plausibility=plaus, screening=screening)
+
+
+def _kept_barycentres(
+    model: RobotModel, poses: PoseSet, meas: Measurements, outlier: NDArray[np.bool_]
+) -> tuple[list[str], FloatArray, FloatArray, Any]:
+    """The poses with shots left after ``outlier`` (in poses order), their commanded TCP
+    positions (n, 3) [m, base], the mean of their kept shots (n, 3) [m, instrument], and the
+    grouping of ``meas`` by them without the outliers (a PointGroups)."""
+    from robacc.datasets import group_by_point, groups_from_index
+    from robacc.kinematics.chain import tcp_position
+
+    index = np.where(outlier, -1, group_by_point(meas, poses.points).index)
+    idx = np.flatnonzero(np.bincount(index[index >= 0], minlength=len(poses)) > 0)
+    names = [poses.points[i] for i in idx]
+    remap = np.full(len(poses), -1, dtype=np.int64)
+    remap[idx] = np.arange(len(idx))
+    groups = groups_from_index(tuple(names), np.where(index >= 0, remap[index], -1))
+    q = np.zeros((0, model.n_joints)) if poses.q is None else poses.q[idx]
+    return names, tcp_position(model, q), groups.mean(meas.p_tracker), groups
+
+
+def _fit_outliers(
+    meas: Measurements,
+    names: list[str],
+    groups: Any,
+    hits: list[tuple[int, float, float]],
+    screening: Any,
+) -> Any:
+    """The shots of the poses the fit contradicts (``hits`` of ``screen_poses_against_fit``) as a
+    ScreeningResult over ``meas``."""
+    from robacc.assessment.screening import Outlier, ScreeningResult
+
+    mask = np.zeros(len(meas), dtype=bool)
+    found = []
+    for i, rr, thr in hits:
+        shots = groups.shots(i)  # file order, the outliers of the cycles left out
+        mask[shots] = True
+        for s in shots:
+            row = None if meas.rows is None else int(meas.rows[s])
+            at = f" (row {row})" if row is not None else ""
+            found.append(
+                Outlier(
+                    point=names[i],
+                    cycle=int(meas.cycle[s]),
+                    row=row,
+                    distance_mm=rr * 1e3,
+                    threshold_mm=thr * 1e3,
+                    reason=(
+                        f"{names[i]} cycle {int(meas.cycle[s])}{at} is {rr * 1e3:.3g} mm "
+                        f"from the rigid fit of the other poses (threshold "
+                        f"{thr * 1e3:.3g} mm)"
+                    ),
                 )
             )
-            kept = subset(meas, ~screening.outlier_mask)
-            names = [p for p in poses.points if p in set(kept.point)]
-            idx = [poses.index(p) for p in names]
-            c = tcp_position(model, poses.q[idx])
-            m = group_means(kept.p_tracker, group_shots(kept.point, names)[1])
-        plaus = plaus + check_campaign(
-            p_commanded=c,
-            p_measured=m,
-            names=names,
-            source=meas.source,
-            scatter_m=screening.sigma_mm * 1e-3,
-            model=model,
-        ).enforce(accept=accept)
-    return screening.apply(meas), AssessGate(plausibility=plaus, screening=screening)
+    return ScreeningResult(
+        outliers=tuple(found),
+        outlier_mask=mask,
+        sigma_mm=screening.sigma_mm,
+        excluded=screening.excluded,
+    )
 
 
 def check_result(result: Any, model: RobotModel) -> Plausibility:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robacc.datasets import Measurements
+from robacc.datasets import Measurements, PointGroups, group_by_point, grouped_median
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -165,21 +165,7 @@ class ScreeningResult:
 
 def subset(meas: Measurements, keep: BoolArray) -> Measurements:
     """The shots of ``meas`` where ``keep`` (shape (m,)) is True, every per-shot field alike."""
-    idx = np.flatnonzero(keep)
-
-    def pick(a: Any) -> Any:
-        return None if a is None else np.asarray(a)[idx]
-
-    return Measurements(
-        point=tuple(meas.point[i] for i in idx),
-        cycle=meas.cycle[idx],
-        p_tracker=meas.p_tracker[idx],
-        R_tracker=pick(meas.R_tracker),
-        q=pick(meas.q),
-        temperature_c=pick(meas.temperature_c),
-        source=meas.source,
-        rows=pick(meas.rows),
-    )
+    return meas.take(np.flatnonzero(keep))
 
 
 def group_shots(
@@ -206,20 +192,39 @@ def group_means(p: FloatArray, shots: Sequence[NDArray[np.int64]]) -> FloatArray
     return np.array([p[s].mean(axis=0) if s.size else np.full(3, np.nan) for s in shots])
 
 
-def robust_deviations(p: FloatArray, shots: Sequence[NDArray[np.int64]]) -> FloatArray:
+def _groups_of(shots: Sequence[NDArray[np.int64]], m: int) -> PointGroups:
+    """The :class:`~robacc.datasets.PointGroups` of explicit groups of shot indices (disjoint)."""
+    counts = np.array([len(s) for s in shots], dtype=np.int64)
+    order = np.concatenate([np.asarray(s, dtype=np.int64) for s in shots] or [np.zeros(0, int)])
+    index = np.full(m, -1, dtype=np.int64)
+    index[order] = np.repeat(np.arange(len(shots)), counts)
+    return PointGroups(
+        points=tuple(str(i) for i in range(len(shots))),
+        index=index,
+        counts=counts,
+        order=order,
+        starts=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+    )
+
+
+def robust_deviations(
+    p: FloatArray, shots: Sequence[NDArray[np.int64]] | PointGroups
+) -> FloatArray:
     """Per-shot deviation [m] from the coordinate-wise median of its group, shape (m, 3).
 
     Parameters
     ----------
     p : ndarray, shape (m, 3)
         Shot positions [m].
-    shots : sequence of int arrays
-        The shots of each group (:func:`group_shots`); shots of no group get NaN.
+    shots : PointGroups, or sequence of int arrays
+        The groups (:func:`robacc.datasets.group_by_point`, or the shots of each group as
+        :func:`group_shots` returns them); shots of no group get NaN.
     """
+    groups = shots if isinstance(shots, PointGroups) else _groups_of(shots, len(p))
+    p = np.asarray(p, dtype=float)
     dev = np.full(p.shape, np.nan)
-    for sel in shots:
-        if sel.size:
-            dev[sel] = p[sel] - np.median(p[sel], axis=0)
+    ok = groups.index >= 0
+    dev[ok] = p[ok] - groups.median(p)[groups.index[ok]]
     return dev
 
 
@@ -241,52 +246,65 @@ def screen_cycles(meas: Measurements, *, exclude: bool = True) -> ScreeningResul
         ``sigma`` is the larger of the campaign's pooled and the pose's own robust scale.
     """
     names = meas.names()
-    gi, groups = group_shots(meas.point, names)
-    counts = np.array([len(g) for g in groups], dtype=np.int64)
+    groups = group_by_point(meas, names)
+    gi, counts = groups.index, groups.counts
     dev = robust_deviations(meas.p_tracker, groups)
     ok = (gi >= 0) & (counts[np.maximum(gi, 0)] >= MIN_SHOTS)
     absdev = np.abs(dev)
     pooled = MAD_TO_SIGMA * float(np.median(absdev[ok])) if ok.any() else 0.0
     dist = np.linalg.norm(dev, axis=1)
+    # the pose's own robust scale: the median of its 3 * k absolute deviations
+    own = MAD_TO_SIGMA * grouped_median(absdev[groups.order].ravel(), 3 * counts)
+    thr = np.maximum(SHOT_K * np.maximum(pooled, own), SHOT_FLOOR_M)
+    screened = counts >= MIN_SHOTS
     mask = np.zeros(len(meas), dtype=bool)
-    outliers: list[Outlier] = []
-    undecided: list[str] = []
-    for g, name in enumerate(names):
-        sel = groups[g]
-        if counts[g] == 2:
-            thr = max(SHOT_K * pooled, SHOT_FLOOR_M)
-            if float(np.linalg.norm(meas.p_tracker[sel[0]] - meas.p_tracker[sel[1]])) > 2 * thr:
-                undecided.append(name)
-            continue
-        if counts[g] < MIN_SHOTS:
-            continue
-        own = MAD_TO_SIGMA * float(np.median(absdev[sel]))
-        thr = max(SHOT_K * max(pooled, own), SHOT_FLOOR_M)
-        for i in sel[dist[sel] > thr]:
-            mask[i] = True
-            row = None if meas.rows is None else int(meas.rows[i])
-            at = f" (row {row})" if row is not None else ""
-            outliers.append(
-                Outlier(
-                    point=name,
-                    cycle=int(meas.cycle[i]),
-                    row=row,
-                    distance_mm=float(dist[i] * 1e3),
-                    threshold_mm=float(thr * 1e3),
-                    reason=(
-                        f"{name} cycle {int(meas.cycle[i])}{at} is {dist[i] * 1e3:.3g} mm from the "
-                        f"median of its {int(counts[g])} cycles (threshold {thr * 1e3:.3g} mm)"
-                    ),
-                )
-            )
-    unscreened = tuple(n for g, n in enumerate(names) if counts[g] < MIN_SHOTS)
+    hit = ok & (dist > thr[np.maximum(gi, 0)])
+    mask[hit] = True
+    outliers = [
+        _shot_outlier(meas, names, groups, int(i), float(dist[i]), thr) for i in np.flatnonzero(hit)
+    ]
+    # grouped order, as the loop over points found them
+    outliers.sort(key=lambda o: (groups.index[o[0]], o[0]))
+    pair = np.flatnonzero(counts == 2)
+    thr2 = max(SHOT_K * pooled, SHOT_FLOOR_M)
+    undecided = []
+    if pair.size:
+        a, b = groups.order[groups.starts[pair]], groups.order[groups.starts[pair] + 1]
+        gap = np.linalg.norm(meas.p_tracker[a] - meas.p_tracker[b], axis=1)
+        undecided = [names[g] for g in pair[gap > 2 * thr2]]
     return ScreeningResult(
-        outliers=tuple(outliers),
+        outliers=tuple(o[1] for o in outliers),
         outlier_mask=mask,
         sigma_mm=pooled * 1e3,
-        unscreened=unscreened,
+        unscreened=tuple(n for g, n in enumerate(names) if not screened[g]),
         undecided=tuple(undecided),
         excluded=exclude,
+    )
+
+
+def _shot_outlier(
+    meas: Measurements,
+    names: Sequence[str],
+    groups: PointGroups,
+    i: int,
+    dist: float,
+    thr: FloatArray,
+) -> tuple[int, Outlier]:
+    """Shot ``i`` (its index, for the order) as an :class:`Outlier` of its pose's cycles."""
+    g = int(groups.index[i])
+    row = None if meas.rows is None else int(meas.rows[i])
+    at = f" (row {row})" if row is not None else ""
+    t, cyc = float(thr[g]), int(meas.cycle[i])
+    return i, Outlier(
+        point=names[g],
+        cycle=cyc,
+        row=row,
+        distance_mm=float(dist * 1e3),
+        threshold_mm=float(t * 1e3),
+        reason=(
+            f"{names[g]} cycle {cyc}{at} is {dist * 1e3:.3g} mm from the median of its "
+            f"{int(groups.counts[g])} cycles (threshold {t * 1e3:.3g} mm)"
+        ),
     )
 
 

@@ -273,20 +273,43 @@ def _jacobian(
     rows: ArrayLike | None,
 ) -> tuple[list[str], FloatArray]:
     """Stacked position Jacobian (3n, n_base + len(dh)) in SI, base columns first."""
+    names, J, _ = _jacobian_and_orientation(model, q, dh, base, rows)
+    return names, J
+
+
+def _jacobian_and_orientation(
+    model: RobotModel,
+    q: FloatArray,
+    dh: Sequence[str],
+    base: str,
+    rows: ArrayLike | None,
+) -> tuple[list[str], FloatArray, bool]:
+    """:func:`_jacobian` and whether every pose has the same tool orientation (one FK pass)."""
     r = None if rows is None else np.asarray(rows, dtype=float)
     if r is not None and r.shape != model.rows.shape:
         raise EstimationError(f"Expected rows of shape {model.rows.shape}, got {r.shape}")
     Jdh = jacobian_params(model, q, rows=r)
-    p = fk(model, q, rows=r)[:, :3, 3]
+    T = fk(model, q, rows=r)
+    p = T[:, :3, 3]
     all_dh = dh_parameter_names(model)
     idx = [all_dh.index(n) for n in dh]
     J = np.concatenate([_base_columns(p, base), Jdh[:, :, idx]], axis=2)
-    return _base_names(base) + list(dh), J.reshape(-1, J.shape[2])
+    R = T[:, :3, :3]
+    same = bool(np.max(np.abs(R - R[0])) < 1e-9)
+    return _base_names(base) + list(dh), J.reshape(-1, J.shape[2]), same
 
 
-def _same_orientation(model: RobotModel, q: FloatArray, rows: ArrayLike | None) -> bool:
-    R = fk(model, q, rows=rows)[:, :3, :3]
-    return bool(np.max(np.abs(R - R[0])) < 1e-9)
+def _compact(Js: FloatArray) -> FloatArray:
+    """A matrix with the same ``Js^T Js`` as the tall ``Js (m, p)``: its R factor when m > 2p.
+
+    ``Js = Q R`` with orthonormal ``Q``, so every column subset of ``R`` has the singular values
+    and right singular vectors of the same columns of ``Js``, and a least-squares regression of one
+    column on others has the same coefficients: the analysis costs O(m p^2) once, not an SVD or
+    ``lstsq`` of the tall matrix per question (10^5 poses: 3 * 10^5 rows).
+    """
+    if Js.shape[0] <= 2 * Js.shape[1]:
+        return Js
+    return np.asarray(np.linalg.qr(Js, mode="r"))
 
 
 # --------------------------------------------------------------------------------------- reasons
@@ -570,19 +593,21 @@ def identifiability_report(
         )
     if len(qa) < 3:
         raise EstimationError(f"Expected at least 3 poses for a registration, got {len(qa)}")
-    names, J = _jacobian(model, qa, cands, base, rows)
+    names, J, same = _jacobian_and_orientation(model, qa, cands, base, rows)
     n_base = len(_base_names(base))
     if base_reference is not None:
         J = _with_reference_rows(J, base_reference, base, n_base)
+    n_eq = J.shape[0]
     norms = np.linalg.norm(J, axis=0)
     scale_ref = float(np.max(norms))
     zero = norms <= 1e-12 * scale_ref
     Js = J / np.where(zero, 1.0, norms)
     Js[:, zero] = 0.0
+    del J
+    Js = _compact(Js)  # what follows needs Js^T Js only
     s_all = np.linalg.svd(Js, compute_uv=False)
     s_rel = np.zeros(len(names))
     s_rel[: len(s_all)] = s_all / s_all[0]
-    same = _same_orientation(model, qa, rows)
 
     # One rank test for every estimator (robacc.estimation.rank): base columns protected, the
     # weakest direction fixed first, ties by the conventional preference.
@@ -602,7 +627,6 @@ def identifiability_report(
         ) from None
     active: list[int] = list(gauge.free)
     dropped: list[tuple[int, float]] = [(d.index, d.rel_singular_value) for d in gauge.drops]
-    n_eq = J.shape[0]
     saturated = len(active) >= n_eq
     ctx = _Explain(model=model, base=base, names=names, Js=Js, norms=norms, n_eq=n_eq)
     redundancies = []

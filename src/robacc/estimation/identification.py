@@ -250,6 +250,8 @@ class _Problem:
         self.names = self.base_names + self.dh_free + self.extra_names
         self.w = np.ones(len(q)) if weights is None else weights
         self._sw = np.sqrt(self.w)[:, None]
+        # unit weights: multiplying by them is the identity, bit for bit; skip the pass
+        self._weighted = weights is not None
         # points of known base coordinates, measured: they see only the base, so they fix what
         # the poses leave to the gauge (dd1, dtheta1)
         self.ref = reference
@@ -279,12 +281,13 @@ class _Problem:
         """Weighted residuals ``(3 n,)`` (measured - modelled) and their Jacobian ``(3 n, n_par)``.
 
         The last result with a Jacobian is kept, so that the gauge analysis and the first solver
-        iteration at the start point share one evaluation.
+        iteration at the start point share one evaluation. The arrays returned are read-only (the
+        kept ones are shared, not copied: at 10^5 poses a copy is as dear as an evaluation).
         """
         key = (x.tobytes(), T0.tobytes())
         if self._last is not None and self._last[0] == key:
             r_c, J_c = self._last[1], self._last[2]
-            return r_c.copy(), (J_c.copy() if jac else None)
+            return r_c, (J_c if jac else None)
         T, rows, extra = self.unpack(x, T0)
         sw = self._sw
         nd = len(self.dh_index)
@@ -299,7 +302,8 @@ class _Problem:
         if self.base == "rigid":
             R = T[:3, :3]
             pred = p_base @ R.T + T[:3, 3]  # tracker frame
-            r = ((self.p - pred) * sw).ravel()  # measured - modelled
+            r = self.p - pred  # measured - modelled
+            r = (r * sw if self._weighted else r).ravel()
             if not jac:
                 if self.ref is not None:
                     r = np.concatenate([r, self.ref.residuals(R, T[:3, 3])])
@@ -316,13 +320,14 @@ class _Problem:
                 r = np.concatenate([r, self.ref.residuals(R, T[:3, 3])])
                 Jr = np.zeros((len(r) - 3 * n, len(self.names)))
                 Jr[:, 0:6] = self.ref.jacobian(R, T[:3, 3])
-                J2 = np.concatenate([(J * sw[:, :, None]).reshape(-1, len(self.names)), Jr])
-                self._last = (key, r.copy(), J2.copy())
-                return r, J2
+                Jw = J * sw[:, :, None] if self._weighted else J
+                J2 = np.concatenate([Jw.reshape(-1, len(self.names)), Jr])
+                return self._keep(key, r, J2)
         else:
             # residual in the base frame: (A p + t) - FK, the paper's (2.5) as measured - modelled
             mapped = self.p @ T[:3, :3].T + T[:3, 3]
-            r = ((mapped - p_base) * sw).ravel()
+            r = mapped - p_base
+            r = (r * sw if self._weighted else r).ravel()
             if not jac:
                 return r, None
             J = np.zeros((n, 3, len(self.names)))
@@ -333,10 +338,18 @@ class _Problem:
                 J[:, :, 12 : 12 + nd] = -Jdh.transpose(2, 1, 0)
             if extra_cols is not None:
                 J[:, :, 12 + nd :] = -extra_cols
-        J = J * sw[:, :, None]
-        J2 = J.reshape(-1, len(self.names))
-        self._last = (key, r.copy(), J2.copy())
-        return r, J2
+        if self._weighted:
+            J = J * sw[:, :, None]
+        return self._keep(key, r, J.reshape(-1, len(self.names)))
+
+    def _keep(
+        self, key: tuple[bytes, bytes], r: FloatArray, J: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Keep ``(r, J)`` as the last evaluation (read-only, shared with the caller)."""
+        r.setflags(write=False)
+        J.setflags(write=False)
+        self._last = (key, r, J)
+        return r, J
 
 
 def _describe(name: str, vec: FloatArray, names: list[str], same_orientation: bool) -> str:

@@ -221,8 +221,8 @@ def _fig_error_vectors(
 def _fig_ap_rp(names: Sequence[str], points: Sequence[Mapping[str, Any]]) -> tuple[Any, str]:
     """AP and RP as two bar panels: RP is typically ~100x smaller than AP, a shared axis would hide it."""
     x = np.arange(len(names), dtype=float)
-    ap = np.array([_finite_or_nan(p.get("AP_mm")) for p in points])
-    rp = np.array([_finite_or_nan(p.get("RP_mm")) for p in points])
+    ap = _column(points, "AP_mm")
+    rp = _column(points, "RP_mm")
     fig, (ax_ap, ax_rp) = _figure((_bar_width_in(len(names), 6.5), 5.5), nrows=2)
     ok_ap = np.isfinite(ap)
     ok_rp = np.isfinite(rp)
@@ -260,7 +260,7 @@ def _fig_residuals(
         if missing:
             caption += f" No residual given for: {_name_list(missing)}."
     else:
-        vals = np.array([_finite_or_nan(p.get("positioning_error_mm")) for p in points])
+        vals = _column(points, "positioning_error_mm")
         ylabel, title = "positioning error [mm]", "Positioning errors per point"
         caption = (
             "Per-point registration residuals were not given: this shows the positioning errors "
@@ -310,6 +310,33 @@ def _finite_or_nan(v: object) -> float:
     return float(v)
 
 
+def _column(points: Sequence[Mapping[str, Any]], key: str) -> FloatArray:
+    """``points[i][key]`` as floats, NaN where missing or not a finite number, shape (n,).
+
+    One ``np.array`` over the values when they are JSON floats or None (a report document's
+    numbers): at 10^5 poses a conversion call per value costs more than the page.
+    """
+    vals = [p.get(key) for p in points]
+    if all(type(v) is float or v is None for v in vals):
+        a = np.array(vals, dtype=float)  # None -> NaN
+        a[~np.isfinite(a)] = np.nan
+        return a
+    return np.array([_finite_or_nan(v) for v in vals], dtype=float)
+
+
+def _worst(points: Sequence[Mapping[str, Any]], k: int) -> list[int]:
+    """Indices of the ``k`` poses with the largest AP, largest first (NaN last): the order of
+    :func:`robacc.report.markdown.worst_rows`, from one vectorised AP column."""
+    vals = [p.get("AP_mm") for p in points]
+    if not all(type(v) is float or v is None for v in vals):
+        from robacc.report.markdown import worst_rows
+
+        return worst_rows(points, k)
+    ap = np.array(vals, dtype=float)
+    ap[~np.isfinite(ap)] = -np.inf
+    return [int(i) for i in np.argsort(-ap, kind="stable")[:k]]
+
+
 def _img(fig: Any, alt: str, caption: str) -> str:
     b64, w, h = _png(fig)
     return (
@@ -339,8 +366,8 @@ _MAX_HTML_ROWS = 2000
 
 def _fig_distribution(points: Sequence[Mapping[str, Any]]) -> tuple[Any, str]:
     """Histogram and empirical CDF of AP (and a histogram of RP where defined): one artist each."""
-    ap = np.array([_finite_or_nan(p.get("AP_mm")) for p in points])
-    rp = np.array([_finite_or_nan(p.get("RP_mm")) for p in points])
+    ap = _column(points, "AP_mm")
+    rp = _column(points, "RP_mm")
     ap, rp = ap[np.isfinite(ap)], rp[np.isfinite(rp)]
     fig, axes = _figure_grid((11.0, 4.0), 1, 3 if rp.size else 2)
     axes[0].hist(ap, bins=min(50, max(10, ap.size // 10)), color="#2980b9", histtype="stepfilled")
@@ -409,9 +436,7 @@ def _fig_vectors_large(
     names: Sequence[str], points: Sequence[Mapping[str, Any]]
 ) -> tuple[Any, str]:
     """For many poses without cubes: the error vectors of the _LARGE poses with the largest AP."""
-    from robacc.report.markdown import worst_rows
-
-    order = worst_rows(points, _LARGE)
+    order = _worst(points, _LARGE)
     sub_n = [names[i] for i in order]
     sub_p = [points[i] for i in order]
     pc = {
@@ -522,9 +547,7 @@ def _points_section(
     big = len(points) > _LARGE
     rows = list(range(len(points)))
     if len(points) > _MAX_HTML_ROWS:
-        from robacc.report.markdown import worst_rows
-
-        rows = worst_rows(points, _MAX_HTML_ROWS)
+        rows = _worst(points, _MAX_HTML_ROWS)
         out.append(
             f"<p>The {_MAX_HTML_ROWS} poses with the largest AP of {len(points)} (by AP); every "
             "pose is in report.json and report.md.</p>"
