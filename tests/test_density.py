@@ -285,3 +285,31 @@ def test_a_box_of_one_point_is_one_pose():
     d = design_for_box(UR10, CENTRE, CENTRE, rpy=TOOL_DOWN, n_check=0)
     assert d.n_region == 1 and d.n_poses == 1 and d.max_distance == 0.0
     np.testing.assert_allclose(d.poses.p_base[0], CENTRE, atol=1e-9)
+
+
+def test_scattered_cartesian_targets_are_all_solved_in_their_branch():
+    # targets far apart (continuation alone misses some), all with a front/up/noflip solution
+    rng = np.random.default_rng(11)
+    n = 60
+    q = np.column_stack(
+        [
+            rng.uniform(-1.2, 1.2, n),
+            rng.uniform(-2.2, -1.0, n),
+            rng.uniform(-2.2, -0.8, n),
+            rng.uniform(-2.0, -0.5, n),
+            rng.uniform(1.0, 2.0, n),
+            rng.uniform(-1.0, 1.0, n),
+        ]
+    )
+    q = q[np.array([b == "front/up/noflip" for b in branch_labels(UR10, q)])]
+    from robacc.geometry.frames import rpy_from_matrix
+
+    T = fk(UR10, q)
+    targets = PoseSet(
+        points=tuple(f"T{i}" for i in range(len(q))),
+        p_base=T[:, :3, 3],
+        rpy=rpy_from_matrix(T[:, :3, :3]),
+    )
+    d = design_for_targets(UR10, targets, radius=1.0, branch="front/up/noflip")
+    np.testing.assert_allclose(fk(UR10, d.samples_q)[:, :3, 3], targets.p_base, atol=1e-8)
+    assert set(branch_labels(UR10, d.samples_q)) == {"front/up/noflip"}

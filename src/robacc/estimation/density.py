@@ -371,14 +371,13 @@ def _labels(model: RobotModel, q: FloatArray) -> NDArray[np.str_]:
     return np.asarray(branch_labels(model, q))
 
 
-def _seed_solution(
+def _best_solutions(
     model: RobotModel, T: FloatArray, branch: str | None, rng: np.random.Generator
-) -> tuple[int, FloatArray, str] | None:
-    """The first pose of ``T (c, 4, 4)`` with an IK solution inside the limits, and its solution:
-    ``branch`` if given, else front/up first, then the largest relative smallest singular value of
-    the scaled Jacobian. 48 random starts per pose (inside the limits clipped to +-pi), all poses
-    solved together (damped least squares, as :func:`robacc.kinematics.ik.ik_numeric` does one
-    start at a time)."""
+) -> list[tuple[FloatArray, str] | None]:
+    """Per pose of ``T (c, 4, 4)`` its best IK solution inside the limits, or None: in ``branch``
+    if given, else front/up first, then the largest relative smallest singular value of the scaled
+    Jacobian. 48 random starts per pose (inside the limits clipped to +-pi), all solved together
+    (damped least squares, as :func:`robacc.kinematics.ik.ik_numeric` does one start at a time)."""
     from robacc.kinematics.chain import jacobian_joints
 
     c, n_starts = T.shape[0], 48
@@ -388,9 +387,11 @@ def _seed_solution(
     qs = _into_limits(model, qs)
     good = (err < IK_TOL) & model.within_limits(qs)
     owner = np.repeat(np.arange(c), n_starts)
+    out: list[tuple[FloatArray, str] | None] = []
     for k in range(c):
         qk = qs[good & (owner == k)]
         if qk.shape[0] == 0:
+            out.append(None)
             continue
         labels = _labels(model, qk)
         J = np.array(jacobian_joints(model, qk, orientation=True))
@@ -402,8 +403,17 @@ def _seed_solution(
         else:
             score = score + 4.0 * np.char.startswith(labels.astype(str), "front/up")
         best = int(np.argmax(score))
-        if np.isfinite(score[best]):
-            return k, qk[best], str(labels[best])
+        out.append((qk[best], str(labels[best])) if np.isfinite(score[best]) else None)
+    return out
+
+
+def _seed_solution(
+    model: RobotModel, T: FloatArray, branch: str | None, rng: np.random.Generator
+) -> tuple[int, FloatArray, str] | None:
+    """The first pose of ``T (c, 4, 4)`` with a solution (:func:`_best_solutions`), and it."""
+    for k, got in enumerate(_best_solutions(model, T, branch, rng)):
+        if got is not None:
+            return k, got[0], got[1]
     return None
 
 
@@ -428,6 +438,7 @@ def solve_in_branch(
     T_base_tcp: ArrayLike,
     *,
     branch: str | None = None,
+    multistart: bool = False,
     rng: np.random.Generator | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_], str]:
     """Joints of every pose in one IK branch, by continuation from the poses' centre.
@@ -446,6 +457,9 @@ def solve_in_branch(
         TCP poses [m], base frame.
     branch : str, optional
         A label such as ``"front/up/flip"`` (docs/conventions.md).
+    multistart : bool
+        Solve the poses that continuation did not reach from random starts too (in the branch):
+        for scattered targets; a dense grid does not need it.
 
     Returns
     -------
@@ -494,6 +508,14 @@ def solve_in_branch(
             qn = _into_limits(model, qn)
             good &= model.within_limits(qn) & (_labels(model, qn) == label)
             q[idx[good]], ok[idx[good]] = qn[good], True
+    if multistart and not ok.all():
+        # poses that continuation missed (far from any solved one): each from random starts
+        bad = np.flatnonzero(~ok)
+        for start in range(0, bad.size, 256):
+            chunk = bad[start : start + 256]
+            for i, got in zip(chunk, _best_solutions(model, T[chunk], label, rng), strict=True):
+                if got is not None:
+                    q[i], ok[i] = got[0], True
     return q, ok, label
 
 
@@ -774,7 +796,8 @@ def design_for_targets(
 
     Targets with joints keep them (and their branches); the calibration poses are targets. Targets
     without joints are solved by :func:`solve_in_branch` (``branch``, else the file's one branch if
-    it names one, else front/up); every target must then be reachable.
+    it names one, else front/up; scattered targets that continuation misses from random starts in
+    that branch); every target must then be reachable.
 
     Raises
     ------
@@ -807,7 +830,7 @@ def design_for_targets(
     if branch is None and targets.branch is not None and len(set(targets.branch)) == 1:
         branch = targets.branch[0]
     T = _frames(targets.p_base, matrix_from_rpy(targets.rpy))
-    q, ok, label = solve_in_branch(model, T, branch=branch, rng=rng)
+    q, ok, label = solve_in_branch(model, T, branch=branch, multistart=True, rng=rng)
     if not ok.all():
         names = [targets.points[i] for i in np.flatnonzero(~ok)]
         raise ReachabilityError(
