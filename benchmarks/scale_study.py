@@ -142,6 +142,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--check", action="store_true", help="streamed against exact (module doc)")
     ap.add_argument("--json", type=Path, help="append the rows to this JSON file")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per size")
     args = ap.parse_args()
     points = tuple(int(s) for s in args.points.split(","))
     if args.check:
@@ -154,7 +155,7 @@ def main() -> None:
         f"{'us/trial':>9s} {'peak MB':>8s} {'worker MB':>9s} {'load':>9s}"
     )
     for n in args.sizes:
-        r = scale_study(n, points=points, workers=args.workers)
+        r = scale_study(n, points=points, workers=args.workers, timeout=args.timeout)
         rows.append(r)
         if "status" in r:
             print(f"{n:8d} {r['status']}")

@@ -38,6 +38,18 @@ trial k sees the same inputs whatever the number of trials, the chunk size, the 
 methods (for :class:`~robacc.simulation.campaign.PaperNoise` and :class:`~robacc.simulation.campaign.IsotropicNoise`;
 other noise models are sampled per chunk and depend on ``chunk_size``). :func:`run_study_loop`, the
 per-trial reference, uses the same draws.
+
+Scale
+-----
+Chunks run on a pool of worker processes (``workers``; by default every core from 20 000 trials
+on). The main process hands each worker its chunk as the streams' states at the chunk's start
+and moves past the chunk (uniform streams jump with ``advance``, normal streams are drawn and
+dropped), so every chunk sees exactly the draws it sees in one process; the chunks are gathered
+in order, and the results do not depend on the number of workers. Up to ``exact_trials`` (10^5)
+trials the result keeps every trial and its intervals are exact order statistics; beyond, the
+summaries are streamed (:class:`~robacc.studies.statistics.StreamingSample`: exact mean and sd,
+intervals from fixed-size histograms with a guaranteed error bound reported beside each one), so
+that memory does not grow with the number of trials.
 """
 
 from __future__ import annotations

@@ -26,6 +26,8 @@ bin index is included. They are returned with each :class:`Distribution` (``boun
 defaults (2^15 bins over twice the span of the first 4096 rows) a normal sample gets bins of about
 5e-4 standard deviations; the bound of the symmetric interval is half that, the shortest interval's
 usually a few bins (it depends on how flat the width of the interval is near its minimum).
+A stream whose later rows leave the first rows' range (a drift) keeps a guaranteed but wider
+bound: the outer bins then hold more than a few rows.
 """
 
 from __future__ import annotations
