@@ -43,6 +43,12 @@ def register(sub: Any) -> None:
         "(default auto: probe when the model's tool is within 1 mm of it)",
     )
     s.add_argument(
+        "--no-residual",
+        action="store_true",
+        help="ignore CAL_DIR/residual_model.npz (robacc calibrate --residual kernel): compensate "
+        "with the physics alone (default: physics plus the residual model where it covers a target)",
+    )
+    s.add_argument(
         "--program", choices=("krl", "rapid", "urscript"), help="also write a robot program"
     )
     s.add_argument(
@@ -91,8 +97,18 @@ def run(args: argparse.Namespace) -> int:
     plaus = check_poses(reference, poses, source=str(args.poses)).enforce(accept=accept)
     T = transform(matrix_from_rpy(poses.rpy), poses.p_base)
     mode = tcp_mode(predictor, reference, args.tcp)
-    comp = compensate(predictor, T, reference=reference, q_nominal=poses.q, tcp=mode)
+    hybrid = _hybrid(args, predictor)
+    comp = compensate(
+        predictor,
+        T,
+        reference=reference,
+        q_nominal=poses.q,
+        tcp=mode,
+        position_correction=None if hybrid is None else _correction_of(hybrid),
+    )
     check_compensation(comp, poses.points)
+    residual = None if hybrid is None else _residual_columns(hybrid, comp)
+    shown = predictor if hybrid is None else hybrid  # what compensated: its describe()
     # ...and corrections a calibrated robot can need (else: another robot's calibration, units)
     plaus = plaus + check_corrections(
         poses.points, comp.correction_m, comp.correction_rad, source=str(args.poses)
@@ -115,23 +131,24 @@ def run(args: argparse.Namespace) -> int:
             cycles=args.cycles,
             dwell_s=args.dwell_s,
             motion=args.motion,
-            title=f"Compensated targets of {Path(args.poses).name} ({predictor.describe()}).",
+            title=f"Compensated targets of {Path(args.poses).name} ({shown.describe()}).",
             **{key: name[args.program]},
         )
     paths = write_compensation(
         args.output,
         comp,
         poses.points,
-        predictor=predictor,
+        predictor=shown,
         reference=reference,
         calibration=str(args.calibration),
         targets=str(args.poses),
         tcp=mode,
         extra_files=extra,
+        residual=residual,
     )
     c_mm = comp.correction_m * 1e3
     say(
-        f"{predictor.model.name}: {len(poses)} targets compensated with {predictor.describe()} "
+        f"{predictor.model.name}: {len(poses)} targets compensated with {shown.describe()} "
         f"(reference {reference.name}; TCP: the {'calibrated probe' if mode == 'probe' else 'model tool'})"
     )
     say(
@@ -139,8 +156,44 @@ def run(args: argparse.Namespace) -> int:
         f"max {float(np.max(np.degrees(comp.correction_rad))):.4f} deg; calibrated residual at the "
         f"solutions <= {float(np.max(comp.residual_m)) * 1e3:.1e} mm"
     )
+    if residual is not None:
+        std_mm = residual.std_m * 1e3
+        say(
+            f"residual model: {int(residual.covered.sum())} of {len(poses)} targets covered "
+            f"(corrected), predicted std {float(np.min(std_mm)):.3f}-{float(np.max(std_mm)):.3f} mm"
+        )
     if plaus.findings:
         say(str(plaus.note()))
     for p in paths:
         say(f"wrote {p}")
     return 0
+
+
+def _hybrid(args: argparse.Namespace, predictor: Any) -> Any:
+    """The physics plus CAL_DIR's residual model, or None (none there, or ``--no-residual``)."""
+    from robacc.io.residual_file import has_residual_model, load_hybrid
+
+    if getattr(args, "no_residual", False) or not has_residual_model(args.calibration):
+        return None
+    return load_hybrid(args.calibration, predictor)
+
+
+def _correction_of(hybrid: Any) -> Callable[[Any], Any]:
+    """The residual model's base-frame correction [m] at joints ``q`` (zero where not covered)."""
+
+    def correction(q: Any) -> Any:
+        return hybrid.residual_at(q).correction
+
+    return correction
+
+
+def _residual_columns(hybrid: Any, comp: Any) -> Any:
+    """Predicted std and coverage at the compensated joints (the targets' joints)."""
+    import numpy as np
+
+    from robacc.io.compensation_file import ResidualColumns
+
+    pred = hybrid.residual_at(np.nan_to_num(comp.q))
+    return ResidualColumns(
+        std_m=pred.std_3d, covered=pred.applied, summary=hybrid.residual.summary()
+    )

@@ -33,8 +33,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -42,13 +44,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from robacc._arrays import frozen_array
 from robacc.errors import EstimationError
+from robacc.kinematics.predictor import Predictor
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 __all__ = [
+    "ANCHOR_TOL_M",
     "DEFAULT_GATES",
     "GroupKernel",
+    "HybridPredictor",
     "ResidualModel",
     "ResidualPrediction",
     "calibration_residuals",
@@ -60,10 +65,24 @@ __all__ = [
     "validate_hybrid",
 ]
 
+#: Largest gap [m] between a calibration's physics and the one a residual model was fitted on, at
+#: the model's check poses (a calibration read back from its files matches to ~1e-16 m).
+ANCHOR_TOL_M = 1e-7
+#: Check poses a residual model keeps of the physics it was fitted on.
+N_ANCHORS = 16
 #: Coverage thresholds the cross-validation chooses from; 1.0 = never correct (physics only).
 DEFAULT_GATES = (0.0, 0.5, 0.8, 0.9, 0.95, 0.98, 1.0)
-#: Chunk of prediction rows (memory ~ chunk x centres).
-_CHUNK = 4096
+#: Rows per spatial block of the kernel products (memory ~ block x centres).
+_LEAF = 256
+#: Kernel values below this fraction of the prior variance are raised to it (no subnormals), and
+#: a centre at that floor for every row of a block is dropped from the block's products.
+_ACTIVE = 1e-12
+_LOG_ACTIVE = math.log(_ACTIVE)
+_ACTIVE_KEEP = 1.5 * _ACTIVE
+#: A block whose active centres exceed this fraction of them uses them all (no gather/scatter).
+_DENSE = 0.6
+#: Largest block of the block-diagonal marginal likelihood of the hyperparameters.
+_NLL_BLOCK = 1000
 #: Relative jitter on the centres' kernel matrix.
 _JITTER = 1e-6
 #: Bounds of the log hyperparameters (length in feature units, stds relative to the data's std).
@@ -157,6 +176,24 @@ def repeatability_floor(p: ArrayLike, groups: ArrayLike) -> tuple[float, int]:
     return float(np.sqrt(((p - mean[inv]) ** 2).sum() / dof)), dof
 
 
+@lru_cache(maxsize=1)
+def _controller() -> Any:
+    # created after scipy.linalg is loaded: a controller made before that (as
+    # robacc.estimation.lm.single_threaded's may be) does not see scipy's own OpenBLAS, whose
+    # threads then spin on a shared machine and make LAPACK calls several times slower in CPU time
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+@contextmanager
+def _one_thread() -> Iterator[None]:
+    """numpy's and scipy's BLAS/LAPACK on one thread within the block."""
+    with _controller().limit(limits=1, user_api="blas"):
+        yield
+
+
 def _scaled(x: FloatArray, ell: FloatArray) -> FloatArray:
     """Features divided by their joint's length scale (each sin/cos pair shares one)."""
     return x / np.repeat(ell, 2)
@@ -168,8 +205,65 @@ def _sq_dist(a: FloatArray, b: FloatArray) -> FloatArray:
     return d
 
 
+def _exp_cut(arg: FloatArray) -> FloatArray:
+    """``exp(max(arg, log(_ACTIVE)))`` in place: kernel values below ``_ACTIVE`` (relative) are
+    raised to it.
+
+    Without the floor a short kernel is full of subnormal numbers (below 2e-308), and every BLAS
+    or LAPACK call on them runs tens of times slower; a floor of 1e-12 of the prior variance is
+    far below every other error of the model (and cheaper than zeroing: no mask)."""
+    np.maximum(arg, _LOG_ACTIVE, out=arg)
+    return np.exp(arg, out=arg)
+
+
 def _kernel(a: FloatArray, b: FloatArray, ell: FloatArray, signal: float) -> FloatArray:
-    return signal**2 * np.exp(-0.5 * _sq_dist(_scaled(a, ell), _scaled(b, ell)))
+    d = _sq_dist(_scaled(a, ell), _scaled(b, ell))
+    d *= -0.5
+    return signal**2 * _exp_cut(d)
+
+
+def _spatial_blocks(z: FloatArray, leaf: int = _LEAF) -> list[IntArray]:
+    """Row indices of ``z (n, d)`` in blocks of at most ``leaf`` rows that lie close together:
+    split recursively at the median of the widest coordinate (a k-d tree's leaves)."""
+    todo, out = [np.arange(z.shape[0])], []
+    while todo:
+        rows = todo.pop()
+        if rows.size <= leaf:
+            out.append(rows)
+            continue
+        zr = z[rows]
+        dim = int(np.argmax(zr.max(0) - zr.min(0)))
+        half = rows.size // 2
+        part = np.argpartition(zr[:, dim], half)
+        todo += [rows[part[:half]], rows[part[half:]]]
+    return out
+
+
+def _kernel_blocks(
+    x: FloatArray, centres: FloatArray, kern: GroupKernel
+) -> Iterator[tuple[IntArray, IntArray, FloatArray]]:
+    """The kernel between the rows ``x (n, d)`` and ``centres (m, d)`` in spatial blocks of rows:
+    ``(rows, active, K)`` with ``K (rows, active)`` [m^2] over the centres whose kernel with some
+    row of the block is above the floor of :func:`_exp_cut` (``_ACTIVE`` times the prior
+    variance); dropping the others changes a sum by less than that fraction per term."""
+    ell = np.asarray(kern.length_scales)
+    zx, zc = _scaled(x, ell), _scaled(centres, ell)
+    cn = (zc**2).sum(1)
+    for rows in _spatial_blocks(zx):
+        zb = zx[rows]
+        d = zb @ zc.T
+        d *= 2.0
+        d -= cn[None, :]
+        d -= (zb**2).sum(1)[:, None]
+        np.minimum(d, 0.0, out=d)
+        d *= 0.5
+        _exp_cut(d)  # exp(-0.5 |z_b - z_c|^2), unit signal
+        active = np.flatnonzero(d.max(0) > _ACTIVE_KEEP)
+        if active.size > _DENSE * centres.shape[0]:
+            active = np.arange(centres.shape[0])  # gathering would cost more than it saves
+        k = d[:, active] if active.size < centres.shape[0] else d
+        k *= kern.signal_std_m**2
+        yield rows, active, k
 
 
 # ------------------------------------------------------------------------- hyperparameters
@@ -203,66 +297,91 @@ class GroupKernel:
 def _nll(theta: FloatArray, d2: FloatArray, y: FloatArray) -> tuple[float, FloatArray]:
     """Negative log marginal likelihood of an exact GP and its gradient in the log parameters.
 
-    ``theta = (log ell_1..k, log signal, log noise)``; ``d2`` (k, n, n) squared feature distances
-    per joint; ``y`` (n, c) outputs (columns share the kernel). R&W eq. 5.8, 5.9.
+    ``theta = (log ell_1..k, log signal, log noise)``; ``d2`` (k, n*n) squared feature distances
+    per joint, flattened; ``y`` (n, c) outputs (columns share the kernel). R&W eq. 5.8, 5.9.
     """
-    from scipy.linalg import solve_triangular
+    from scipy.linalg import lapack
 
     k = d2.shape[0]
     ell = np.exp(theta[:k])
     s2 = math.exp(2 * theta[k])
     n2 = math.exp(2 * theta[k + 1])
     n, c = y.shape
-    kf = s2 * np.exp(-0.5 * np.tensordot(1.0 / ell**2, d2, axes=1))
-    K = kf + n2 * np.eye(n)
-    try:
-        # numpy's Cholesky: scipy's potrf is many times slower on a loaded machine here
-        L = np.linalg.cholesky(K)
-    except np.linalg.LinAlgError:
+    kf = _exp_cut(-0.5 * ((1.0 / ell**2) @ d2)).reshape(n, n)
+    kf *= s2
+    K = kf.copy()
+    K.flat[:: n + 1] += n2
+    L, info = lapack.dpotrf(K, lower=1, clean=1, overwrite_a=1)
+    if info != 0:
         return 1e30, np.zeros_like(theta)
-    Linv = solve_triangular(L, np.eye(n), lower=True, check_finite=False)
-    Kinv = Linv.T @ Linv
-    alpha = Kinv @ y
+    alpha, _ = lapack.dpotrs(L, y, lower=1)
     logdet = 2.0 * np.log(np.diag(L)).sum()
     f = 0.5 * float((y * alpha).sum()) + 0.5 * c * logdet + 0.5 * n * c * math.log(2 * math.pi)
-    W = alpha @ alpha.T - c * Kinv
+    Kinv, _ = lapack.dpotri(L, lower=1, overwrite_c=1)  # lower triangle; upper zero (clean)
+    Kinv += Kinv.T
+    Kinv.flat[:: n + 1] *= 0.5
+    W = alpha @ alpha.T
+    W -= c * Kinv
     wk = W * kf
     grad = np.empty_like(theta)
-    for j in range(k):
-        grad[j] = -0.5 * float((wk * d2[j]).sum()) / ell[j] ** 2
+    grad[:k] = -0.5 * (d2 @ wk.ravel()) / ell**2
     grad[k] = -float(wk.sum())
     grad[k + 1] = -n2 * float(np.trace(W))
+    return f, grad
+
+
+def _nll_blocks(
+    theta: FloatArray, blocks: Sequence[tuple[FloatArray, FloatArray]]
+) -> tuple[float, FloatArray]:
+    """:func:`_nll` summed over independent blocks ``(d2, y)`` (a block-diagonal likelihood)."""
+    f, grad = 0.0, np.zeros_like(theta)
+    for d2, y in blocks:
+        fb, gb = _nll(theta, d2, y)
+        f += fb
+        grad += gb
     return f, grad
 
 
 def _fit_kernel(
     x: FloatArray, y: FloatArray, n_joints: int, axes: tuple[int, ...], ell0: float
 ) -> GroupKernel:
-    """Hyperparameters of one output group by maximum marginal likelihood (L-BFGS-B, bounded)."""
+    """Hyperparameters of one output group by maximum marginal likelihood (L-BFGS-B, bounded).
+
+    The rows are cut into spatial blocks of at most ``_NLL_BLOCK`` rows (:func:`_spatial_blocks`)
+    and the likelihood is that of independent blocks (a composite likelihood, Stein et al. 2004):
+    the kernel is short, so most of the information lies in pairs of nearby rows, which share a
+    block, and each evaluation costs ``O(n b^2)`` instead of ``O(n^3)``."""
     from scipy.optimize import minimize
 
     scale = float(np.sqrt(np.mean(y**2))) or 1.0
     ys = y / scale
-    d2 = np.stack(
-        [_sq_dist(x[:, 2 * j : 2 * j + 2], x[:, 2 * j : 2 * j + 2]) for j in range(n_joints)]
-    )
-    theta0 = np.array([math.log(ell0)] * n_joints + [0.0, math.log(0.5)])
+    theta = np.array([math.log(ell0)] * n_joints + [0.0, math.log(0.5)])
     bounds = [_LOG_ELL] * n_joints + [_LOG_STD, _LOG_STD]
+    blocks = []
+    for rows in _spatial_blocks(x / ell0, _NLL_BLOCK):
+        xs = x[rows]
+        d2 = np.stack(
+            [
+                _sq_dist(xs[:, 2 * j : 2 * j + 2], xs[:, 2 * j : 2 * j + 2]).ravel()
+                for j in range(n_joints)
+            ]
+        )
+        blocks.append((d2, ys[rows]))
     best = minimize(
-        _nll,
-        theta0,
-        args=(d2, ys),
+        _nll_blocks,
+        theta,
+        args=(blocks,),
         jac=True,
         method="L-BFGS-B",
         bounds=bounds,
         options={"maxiter": 200},
     )
-    th = best.x
+    theta = best.x
     return GroupKernel(
         axes=axes,
-        length_scales=tuple(float(v) for v in np.exp(th[:n_joints])),
-        signal_std_m=float(math.exp(th[n_joints]) * scale),
-        noise_std_m=float(math.exp(th[n_joints + 1]) * scale),
+        length_scales=tuple(float(v) for v in np.exp(theta[:n_joints])),
+        signal_std_m=float(math.exp(theta[n_joints]) * scale),
+        noise_std_m=float(math.exp(theta[n_joints + 1]) * scale),
         log_likelihood=float(-best.fun / ys.shape[1]),
     )
 
@@ -272,59 +391,108 @@ def _fit_kernel(
 
 @dataclass(frozen=True, eq=False)
 class _Factor:
-    """The fitted DTC of one group in prediction form: with ``L L^T = K_mm``, ``V = L^-1 K_mn``,
-    ``A = noise^2 I + V V^T`` and ``c = A^-1 V y``, the mean at ``x`` is ``k_x^T w`` with
-    ``w = L^-T c`` (m, cols) and the latent variance ``signal^2 - k_x^T Q k_x`` with
-    ``Q = L^-T (I - noise^2 A^-1) L^-1`` (m, m, symmetric): one matrix to keep, not two."""
+    """The fitted DTC of one group in prediction form.
+
+    With ``M = noise^2 K_mm + K_mn K_nm`` on the ``m`` centres (R&W eq. 8.26 up to the factor
+    ``noise^2``), the mean at ``x`` is ``k_x^T w`` with ``w = M^-1 K_mn y`` (m, cols). The latent
+    variance is that of the DTC on the first ``m_v <= m`` centres: ``signal^2 - k_v^T Q k_v``
+    with ``Q = K_vv^-1 - noise^2 M_v^-1`` (m_v, m_v, symmetric): the same algebra on fewer
+    inducing points, so prediction costs ``O(n m)`` for the mean and ``O(n m_v^2)`` for the
+    variance; with fewer inducing points the variance is, if anything, larger (more cautious)."""
 
     w: FloatArray
     Q: FloatArray
 
 
-def _prediction_form(L: FloatArray, L_A: FloatArray, c: FloatArray, noise: float) -> _Factor:
-    from scipy.linalg import solve_triangular
-
-    eye = np.eye(L.shape[0])
-    Linv = solve_triangular(L, eye, lower=True, check_finite=False)
-    LAinv = solve_triangular(L_A, eye, lower=True, check_finite=False)
-    inner = eye - noise**2 * (LAinv.T @ LAinv)
-    Q = Linv.T @ inner @ Linv
-    return _Factor(w=Linv.T @ c, Q=0.5 * (Q + Q.T))
-
-
-def _v(x: FloatArray, centres: FloatArray, L: FloatArray, kern: GroupKernel) -> FloatArray:
-    """``L^-1 K_m x`` (m, n)."""
-    from scipy.linalg import solve_triangular
-
-    k = _kernel(centres, x, np.asarray(kern.length_scales), kern.signal_std_m)
-    return solve_triangular(L, k, lower=True, check_finite=False)
+def _gram(
+    x: FloatArray, y: FloatArray, centres: FloatArray, kern: GroupKernel
+) -> tuple[FloatArray, FloatArray]:
+    """``K_mn K_nm`` (m, m) [m^4] and ``K_mn y`` (m, cols) over the rows ``x``, block-sparse."""
+    m = centres.shape[0]
+    G = np.zeros((m, m))
+    b = np.zeros((m, y.shape[1]))
+    for rows, act, k in _kernel_blocks(x, centres, kern):
+        if act.size == m:
+            G += k.T @ k
+            b += k.T @ y[rows]
+        elif act.size:
+            G[np.ix_(act, act)] += k.T @ k
+            b[act] += k.T @ y[rows]
+    return G, b
 
 
-def _chol_centres(centres: FloatArray, kern: GroupKernel) -> FloatArray:
+def _chol(A: FloatArray) -> FloatArray:
+    """Lower Cholesky factor (LAPACK potrf); an EstimationError if not positive definite."""
+    from scipy.linalg import lapack
+
+    L, info = lapack.dpotrf(A, lower=1, clean=1)
+    if info != 0:
+        raise EstimationError(
+            f"Expected a positive definite system of the residual model, got potrf info {info} "
+            "(duplicate or near-duplicate centres with no noise?)"
+        )
+    return np.asarray(L)
+
+
+def _inv_spd(A: FloatArray) -> FloatArray:
+    """Inverse of a symmetric positive definite matrix (potrf + potri), full symmetric."""
+    from scipy.linalg import lapack
+
+    inv, _ = lapack.dpotri(_chol(A), lower=1)  # lower triangle; upper zero (clean)
+    inv += inv.T
+    inv.flat[:: inv.shape[0] + 1] *= 0.5
+    return np.asarray(inv)
+
+
+def _solve(A: FloatArray, b: FloatArray) -> FloatArray:
+    from scipy.linalg import lapack
+
+    x, _ = lapack.dpotrs(_chol(A), b, lower=1)
+    return np.asarray(x)
+
+
+@dataclass(frozen=True, eq=False)
+class _System:
+    """The centres' matrices of one group: ``noise^2 K_mm`` (with jitter), ``K_vv^-1``, ``m_v``."""
+
+    nkmm: FloatArray
+    kvv_inv: FloatArray
+    m_v: int
+
+
+def _system(centres: FloatArray, kern: GroupKernel, m_v: int) -> _System:
     kmm = _kernel(centres, centres, np.asarray(kern.length_scales), kern.signal_std_m)
-    kmm[np.diag_indices_from(kmm)] += _JITTER * kern.signal_std_m**2
-    return np.asarray(np.linalg.cholesky(kmm), dtype=np.float64)
+    kmm.flat[:: kmm.shape[0] + 1] += _JITTER * kern.signal_std_m**2
+    return _System(
+        nkmm=kern.noise_std_m**2 * kmm, kvv_inv=_inv_spd(kmm[:m_v, :m_v].copy()), m_v=m_v
+    )
 
 
-def _solve_A(vvt: FloatArray, vy: FloatArray, noise: float) -> tuple[FloatArray, FloatArray]:
-    from scipy.linalg import solve_triangular
-
-    A = vvt + noise**2 * np.eye(vvt.shape[0])
-    L_A = np.asarray(np.linalg.cholesky(A), dtype=np.float64)
-    w = solve_triangular(L_A, vy, lower=True, check_finite=False)
-    return L_A, solve_triangular(L_A, w, lower=True, trans="T", check_finite=False)
+def _factor(sysm: _System, G: FloatArray, b: FloatArray, noise: float) -> _Factor:
+    """The prediction form from the Gram matrices of the training rows (see :class:`_Factor`)."""
+    v = slice(0, sysm.m_v)
+    w = _solve(sysm.nkmm + G, b)
+    Q = sysm.kvv_inv - noise**2 * _inv_spd(sysm.nkmm[v, v] + G[v, v])
+    return _Factor(w=w, Q=Q)
 
 
 def _mean_var(
-    v: FloatArray, L_A: FloatArray, c: FloatArray, kern: GroupKernel
+    x: FloatArray, centres: FloatArray, kern: GroupKernel, fac: _Factor
 ) -> tuple[FloatArray, FloatArray]:
-    """Mean ``(n, cols)`` and latent variance ``(n,)`` [m^2] of the DTC at rows with ``v`` (m, n)."""
-    from scipy.linalg import solve_triangular
-
-    mean = v.T @ c
-    w = solve_triangular(L_A, v, lower=True, check_finite=False)
-    var = kern.signal_std_m**2 - (v**2).sum(0) + kern.noise_std_m**2 * (w**2).sum(0)
-    return mean, np.clip(var, 0.0, kern.signal_std_m**2)
+    """Mean ``(n, cols)`` [m] and latent variance ``(n,)`` [m^2] at the feature rows ``x``."""
+    n, m_v, s2 = x.shape[0], fac.Q.shape[0], kern.signal_std_m**2
+    mean = np.zeros((n, fac.w.shape[1]))
+    red = np.zeros(n)
+    for rows, act, k in _kernel_blocks(x, centres, kern):
+        mean[rows] = k @ fac.w[act]
+        nv = int(np.searchsorted(act, m_v))  # the active variance centres: act[:nv] (sorted)
+        if nv:
+            kv = k[:, :nv]
+            qv = (
+                fac.Q if nv == m_v and act[nv - 1] == m_v - 1 else fac.Q[np.ix_(act[:nv], act[:nv])]
+            )
+            red[rows] = np.einsum("ij,ij->i", kv @ qv, kv)
+    return mean, np.clip(s2 - red, 0.0, s2)
 
 
 # ----------------------------------------------------------------------------------- results
@@ -392,16 +560,44 @@ class ResidualModel:
     min_coverage: float = 0.0
     cv: dict[str, Any] = field(default_factory=dict)
     n_train: int = 0
+    anchor_q: FloatArray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    anchor_p_base: FloatArray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "centres", frozen_array(self.centres))
+        object.__setattr__(self, "anchor_q", frozen_array(self.anchor_q))
+        object.__setattr__(self, "anchor_p_base", frozen_array(self.anchor_p_base))
+
+    def check_physics(self, predict_base: Any, *, tol_m: float = ANCHOR_TOL_M) -> float:
+        """The largest gap [m] between ``predict_base(anchor_q)`` and the physics this model was
+        fitted on (:func:`fit_on_calibration` keeps its predictions at a few training joints).
+
+        Raises
+        ------
+        EstimationError
+            When the gap exceeds ``tol_m``: the residual belongs to another calibration (its
+            correction would be added to the wrong physics), or the model has no anchors.
+        """
+        if self.anchor_q.shape[0] == 0:
+            raise EstimationError(
+                "Expected a residual model fitted on a calibration (with its check poses), got one "
+                "without: fit it with fit_on_calibration"
+            )
+        gap = float(
+            np.max(np.linalg.norm(predict_base(self.anchor_q) - self.anchor_p_base, axis=1))
+        )
+        if not gap <= tol_m:
+            raise EstimationError(
+                f"Expected the calibration the residual model was fitted on, got one whose physics "
+                f"differs by {gap * 1e3:.3g} mm at its {self.anchor_q.shape[0]} check poses "
+                f"(tolerance {tol_m * 1e3:g} mm): the residual model belongs to another calibration"
+            )
+        return gap
 
     def predict(self, q: ArrayLike) -> ResidualPrediction:
         """The correction and its uncertainty at joints ``q (n, n_joints)`` [rad]."""
-        from robacc.estimation.lm import single_threaded
-
         x = features_from_joints(q, self.joints)
-        with single_threaded():
+        with _one_thread():
             return self._predict_x(x, self.factors, self.min_coverage)
 
     def _predict_x(
@@ -413,21 +609,10 @@ class ResidualModel:
         coverage = np.ones(n)
         for kern, fac in zip(self.kernels, factors, strict=True):
             ax = list(kern.axes)
-            for s in range(0, n, _CHUNK):
-                k = _kernel(
-                    self.centres,
-                    x[s : s + _CHUNK],
-                    np.asarray(kern.length_scales),
-                    kern.signal_std_m,
-                )
-                m = k.T @ fac.w
-                vv = np.clip(
-                    kern.signal_std_m**2 - (k * (fac.Q @ k)).sum(0), 0.0, kern.signal_std_m**2
-                )
-                mean[s : s + _CHUNK, ax] = m
-                var[s : s + _CHUNK, ax] = vv[:, None]
-                cov = 1.0 - vv / kern.signal_std_m**2
-                coverage[s : s + _CHUNK] = np.minimum(coverage[s : s + _CHUNK], cov)
+            m, vv = _mean_var(x, self.centres, kern, fac)
+            mean[:, ax] = m
+            var[:, ax] = vv[:, None]
+            coverage = np.minimum(coverage, 1.0 - vv / kern.signal_std_m**2)
         applied = coverage > gate
         prior = np.zeros(3)
         for kern in self.kernels:
@@ -477,6 +662,9 @@ class ResidualModel:
             )
             out[f"k{i}_w"] = f.w
             out[f"k{i}_Q_upper"] = f.Q[np.triu_indices(f.Q.shape[0])]  # symmetric: half of it
+        if self.anchor_q.shape[0]:
+            out["anchor_q"] = np.asarray(self.anchor_q)
+            out["anchor_p_base"] = np.asarray(self.anchor_p_base)
         return out
 
     @classmethod
@@ -498,8 +686,15 @@ class ResidualModel:
                 )
             )
             w = np.asarray(arrays[f"k{i}_w"], dtype=float)
-            Q = np.zeros((w.shape[0], w.shape[0]))
-            Q[np.triu_indices(w.shape[0])] = np.asarray(arrays[f"k{i}_Q_upper"], dtype=float)
+            upper = np.asarray(arrays[f"k{i}_Q_upper"], dtype=float)
+            m_v = round((math.sqrt(8 * upper.size + 1) - 1) / 2)
+            if m_v * (m_v + 1) // 2 != upper.size or m_v > w.shape[0]:
+                raise EstimationError(
+                    f"Expected k{i}_Q_upper to hold the upper half of a square matrix of at most "
+                    f"{w.shape[0]} rows, got {upper.size} values"
+                )
+            Q = np.zeros((m_v, m_v))
+            Q[np.triu_indices(m_v)] = upper
             factors.append(_Factor(w=w, Q=Q + np.triu(Q, 1).T))
             i += 1
         if not kernels:
@@ -512,7 +707,21 @@ class ResidualModel:
             min_coverage=float(np.asarray(arrays["min_coverage"])[0]),
             cv=dict(cv or {}),
             n_train=int(np.asarray(arrays["n_train"])[0]),
+            **_anchors_of(arrays, len(joints)),
         )
+
+
+def _anchors_of(arrays: Any, n_feature_joints: int) -> dict[str, FloatArray]:
+    """``anchor_q`` and ``anchor_p_base`` of :meth:`ResidualModel.to_arrays`' arrays (if any)."""
+    if "anchor_q" not in arrays:
+        return {}
+    q = np.asarray(arrays["anchor_q"], dtype=float)
+    p = np.asarray(arrays["anchor_p_base"], dtype=float)
+    if q.ndim != 2 or q.shape[1] < n_feature_joints or p.shape != (q.shape[0], 3):
+        raise EstimationError(
+            f"Expected anchor_q (k, n_joints) and anchor_p_base (k, 3), got {q.shape} and {p.shape}"
+        )
+    return {"anchor_q": q, "anchor_p_base": p}
 
 
 # --------------------------------------------------------------------------------------- fit
@@ -548,6 +757,7 @@ def fit_residual_model(
     joints: Sequence[int] = (0, 1, 2, 3, 4),
     per_axis: bool = True,
     n_centres: int = 2000,
+    n_variance_centres: int = 500,
     n_likelihood: int = 1000,
     gates: Sequence[float] = DEFAULT_GATES,
     n_folds: int = 5,
@@ -571,7 +781,11 @@ def fit_residual_model(
     per_axis : bool
         One kernel per base axis (default) or one shared by all three.
     n_centres : int
-        Inducing points (random training rows); fit ``O(n m^2)``, memory ``O(m^2)``.
+        Inducing points of the mean (random distinct training rows); fit ``O(n m^2)`` (less where
+        the kernel is short compared to the data's spread), memory ``O(m^2)``.
+    n_variance_centres : int
+        The first this many centres carry the predictive variance (and so the coverage):
+        prediction costs ``O(n m)`` for the mean and ``O(n m_v^2)`` for the variance.
     n_likelihood : int
         Random training rows of the exact-GP marginal likelihood (``O(n^3)`` per evaluation).
     gates : sequence of float
@@ -592,10 +806,8 @@ def fit_residual_model(
     EstimationError
         Malformed or non-finite input, fewer than 10 rows, or a gate outside [0, 1].
     """
-    from robacc.estimation.lm import single_threaded
-
     # BLAS on one thread: a threaded OpenBLAS on a shared machine is many times slower here
-    with single_threaded():
+    with _one_thread():
         return _fit(
             q,
             residual,
@@ -603,6 +815,7 @@ def fit_residual_model(
             joints=joints,
             per_axis=per_axis,
             n_centres=n_centres,
+            n_variance_centres=n_variance_centres,
             n_likelihood=n_likelihood,
             gates=gates,
             n_folds=n_folds,
@@ -619,33 +832,16 @@ def _fit(
     joints: Sequence[int],
     per_axis: bool,
     n_centres: int,
+    n_variance_centres: int,
     n_likelihood: int,
     gates: Sequence[float],
     n_folds: int,
     length_scale0: float,
     rng: np.random.Generator,
 ) -> ResidualModel:
-    q = np.asarray(q, dtype=float)
-    r = np.asarray(residual, dtype=float)
-    if q.ndim != 2 or r.shape != (q.shape[0], 3):
-        raise EstimationError(
-            f"Expected q (n, n_joints) and residual (n, 3), got {q.shape} and {r.shape}"
-        )
-    if q.shape[0] < 10:
-        raise EstimationError(f"Expected at least 10 training rows, got {q.shape[0]}")
-    if not (np.isfinite(q).all() and np.isfinite(r).all()):
-        raise EstimationError("Expected finite joints and residuals, got nan or inf")
-    if not gates or any(not (0.0 <= g <= 1.0) for g in gates):
-        raise EstimationError(f"Expected coverage gates in [0, 1], got {tuple(gates)}")
-    if n_centres < 1 or n_likelihood < 10:
-        raise EstimationError(
-            f"Expected n_centres >= 1 and n_likelihood >= 10, got {n_centres}, {n_likelihood}"
-        )
+    q, r, g = _checked(q, residual, groups, gates, n_centres, n_variance_centres, n_likelihood)
     joints = tuple(int(j) for j in joints)
     n = q.shape[0]
-    g = pose_groups(q) if groups is None else np.asarray(groups)
-    if g.shape != (n,):
-        raise EstimationError(f"Expected groups of shape ({n},), got {g.shape}")
     x = features_from_joints(q, joints)
     axes_groups = ((0,), (1,), (2,)) if per_axis else ((0, 1, 2),)
 
@@ -654,50 +850,33 @@ def _fit(
         _fit_kernel(x[sub], r[sub][:, list(ax)], len(joints), ax, length_scale0)
         for ax in axes_groups
     )
-    centres = x[np.sort(rng.choice(n, size=min(n_centres, n), replace=False))]
+    centres = _choose_centres(x, n_centres, rng)
+    m_v = min(n_variance_centres, centres.shape[0])
 
     folds = _folds(g, n_folds, rng)
+    parts = folds or [np.arange(n)]
     fold_mean = [np.zeros((f.size, 3)) for f in folds]
     fold_cov = [np.ones(f.size) for f in folds]
     factors = []
     for kern in kernels:
         ax = list(kern.axes)
-        L = _chol_centres(centres, kern)
-        V = np.empty((centres.shape[0], n))
-        for s in range(0, n, _CHUNK):
-            V[:, s : s + _CHUNK] = _v(x[s : s + _CHUNK], centres, L, kern)
-        vvt = V @ V.T
-        vy = V @ r[:, ax]
-        L_A, c = _solve_A(vvt, vy, kern.noise_std_m)
-        factors.append(_prediction_form(L, L_A, c, kern.noise_std_m))
+        sysm = _system(centres, kern, m_v)
+        # the Gram matrices per fold: the whole fit is their sum, a fold left out their difference
+        grams = [_gram(x[f], r[f][:, ax], centres, kern) for f in parts]
+        G = np.sum([gm[0] for gm in grams], axis=0)
+        b = np.sum([gm[1] for gm in grams], axis=0)
+        factors.append(_factor(sysm, G, b, kern.noise_std_m))
         for i, f in enumerate(folds):
-            # leave the fold out by downdating the normal equations (exact, O(n_f m^2))
-            vf = V[:, f]
-            L_Af, cf = _solve_A(vvt - vf @ vf.T, vy - vf @ r[f][:, ax], kern.noise_std_m)
-            m_f, var_f = _mean_var(vf, L_Af, cf, kern)
+            fac = _factor(sysm, G - grams[i][0], b - grams[i][1], kern.noise_std_m)
+            m_f, var_f = _mean_var(x[f], centres, kern, fac)
             fold_mean[i][:, ax] = m_f
             fold_cov[i] = np.minimum(fold_cov[i], 1.0 - var_f / kern.signal_std_m**2)
 
     cv: dict[str, Any] = {"groups": int(np.unique(g).size), "folds": len(folds)}
     if folds:
-        rows = np.concatenate(folds)
-        mean_all = np.concatenate(fold_mean)
-        cov_all = np.concatenate(fold_cov)
-        rms = np.array(
-            [
-                math.sqrt(
-                    float(
-                        np.mean(
-                            ((r[rows] - np.where((cov_all > gt)[:, None], mean_all, 0.0)) ** 2).sum(
-                                1
-                            )
-                        )
-                    )
-                )
-                for gt in gates
-            ]
-        )
+        rms = _gate_rms(r, folds, fold_mean, fold_cov, gates)
         _, gate = _choose_gate(rms, gates)
+        rows = np.concatenate(folds)
         cv |= {
             "gates": list(gates),
             "rms_mm": [float(v * 1e3) for v in rms],
@@ -714,6 +893,65 @@ def _fit(
         cv=cv,
         n_train=n,
     )
+
+
+def _checked(
+    q: ArrayLike,
+    residual: ArrayLike,
+    groups: ArrayLike | None,
+    gates: Sequence[float],
+    n_centres: int,
+    n_variance_centres: int,
+    n_likelihood: int,
+) -> tuple[FloatArray, FloatArray, NDArray[Any]]:
+    """The inputs of :func:`fit_residual_model` as arrays, checked; the default groups."""
+    q = np.asarray(q, dtype=float)
+    r = np.asarray(residual, dtype=float)
+    if q.ndim != 2 or r.shape != (q.shape[0], 3):
+        raise EstimationError(
+            f"Expected q (n, n_joints) and residual (n, 3), got {q.shape} and {r.shape}"
+        )
+    if q.shape[0] < 10:
+        raise EstimationError(f"Expected at least 10 training rows, got {q.shape[0]}")
+    if not (np.isfinite(q).all() and np.isfinite(r).all()):
+        raise EstimationError("Expected finite joints and residuals, got nan or inf")
+    if not gates or any(not (0.0 <= g <= 1.0) for g in gates):
+        raise EstimationError(f"Expected coverage gates in [0, 1], got {tuple(gates)}")
+    if n_centres < 1 or n_variance_centres < 1 or n_likelihood < 10:
+        raise EstimationError(
+            "Expected n_centres >= 1, n_variance_centres >= 1 and n_likelihood >= 10, got "
+            f"{n_centres}, {n_variance_centres}, {n_likelihood}"
+        )
+    g = pose_groups(q) if groups is None else np.asarray(groups)
+    if g.shape != (q.shape[0],):
+        raise EstimationError(f"Expected groups of shape ({q.shape[0]},), got {g.shape}")
+    return q, r, g
+
+
+def _choose_centres(x: FloatArray, n_centres: int, rng: np.random.Generator) -> FloatArray:
+    """``n_centres`` distinct training rows at random (revisits of a pose would make the centres'
+    kernel matrix singular), in random order: the first ``m_v`` are a random subset too."""
+    _, first = np.unique(np.round(x, 9), axis=0, return_index=True)
+    pick = rng.choice(first.size, size=min(n_centres, first.size), replace=False)
+    return np.ascontiguousarray(x[first[pick]])
+
+
+def _gate_rms(
+    r: FloatArray,
+    folds: Sequence[IntArray],
+    fold_mean: Sequence[FloatArray],
+    fold_cov: Sequence[FloatArray],
+    gates: Sequence[float],
+) -> FloatArray:
+    """Pooled held-out 3-D RMS [m] of the gated correction, per gate."""
+    rows = np.concatenate(folds)
+    mean_all = np.concatenate(fold_mean)
+    cov_all = np.concatenate(fold_cov)
+    out = []
+    for gt in gates:
+        e = r[rows] - np.where((cov_all > gt)[:, None], mean_all, 0.0)
+        out.append(math.sqrt(float(np.mean((e**2).sum(1)))))
+    return np.asarray(out)
 
 
 # ------------------------------------------------------------------- on top of a calibration
@@ -784,7 +1022,15 @@ def fit_on_calibration(
     if cv == "auto":
         cv = "series" if len(train) >= 2 else "poses"
     model = fit_residual_model(q, r, groups=names if cv == "series" else poses, **options)
-    return dataclasses.replace(model, cv={**model.cv, "over": cv})
+    # check poses: the physics at a few training joints, so that the model can refuse to be
+    # added to another calibration (ResidualModel.check_physics)
+    anchors = np.unique(np.linspace(0, q.shape[0] - 1, N_ANCHORS).round().astype(int))
+    return dataclasses.replace(
+        model,
+        cv={**model.cv, "over": cv},
+        anchor_q=q[anchors],
+        anchor_p_base=np.asarray(result.predict_base(q[anchors]), dtype=float),
+    )
 
 
 def validate_hybrid(
@@ -816,3 +1062,73 @@ def validate_hybrid(
     out["predicted_std_rms_mm"] = float(np.sqrt(np.mean(pred.std_3d**2)) * 1e3)
     out["correction_rms_mm"] = float(np.sqrt(np.mean((pred.correction**2).sum(1))) * 1e3)
     return out
+
+
+# ------------------------------------------------------------------------ the hybrid predictor
+
+
+@dataclass(frozen=True, eq=False)
+class HybridPredictor(Predictor):
+    """The calibrated physics plus a residual model's correction where it has coverage.
+
+    A :class:`~robacc.kinematics.predictor.Predictor` (same fields, same interface) whose
+    ``predict_base`` and ``predict_pose`` add ``residual.predict(q).correction`` to the probe
+    position [m] (base frame; zero where the model's coverage is at or below its gate, so there it
+    is the physics exactly); orientations are the physics'. :func:`from_physics` builds one after
+    checking that the residual model was fitted on this physics.
+
+    Attributes
+    ----------
+    residual : ResidualModel
+        The residual model (:func:`fit_on_calibration`).
+    """
+
+    residual: ResidualModel | None = None
+
+    @classmethod
+    def from_physics(cls, physics: Predictor, residual: ResidualModel) -> HybridPredictor:
+        """``physics`` + ``residual``; an EstimationError if ``residual`` belongs to another
+        calibration (:meth:`ResidualModel.check_physics`) or to a robot of too few joints."""
+        if max(residual.joints) >= physics.model.n_joints:
+            raise EstimationError(
+                f"Expected a residual model over joints of a {physics.model.n_joints}-joint robot, "
+                f"got joints {[j + 1 for j in residual.joints]}"
+            )
+        residual.check_physics(physics.predict_base)
+        fields = {f.name: getattr(physics, f.name) for f in dataclasses.fields(Predictor)}
+        return cls(**fields, residual=residual)
+
+    def physics(self) -> Predictor:
+        """The calibrated physics alone."""
+        return Predictor(**{f.name: getattr(self, f.name) for f in dataclasses.fields(Predictor)})
+
+    def residual_at(self, q: ArrayLike) -> ResidualPrediction:
+        """The residual model's prediction (correction, std, coverage) at joints ``q``."""
+        if self.residual is None:
+            raise EstimationError("Expected a HybridPredictor with a residual model, got None")
+        return self.residual.predict(q)
+
+    def predict_base(self, q: ArrayLike) -> FloatArray:
+        """Probe positions ``(n, 3)`` [m]: the physics' plus the correction where covered."""
+        return np.asarray(super().predict_base(q) + self.residual_at(q).correction)
+
+    def predict_pose(self, q: ArrayLike) -> FloatArray:
+        """Probe poses ``(n, 4, 4)``: the physics' with the corrected position."""
+        T = super().predict_pose(q)
+        T[:, :3, 3] += self.residual_at(q).correction
+        return T
+
+    def describe(self) -> str:
+        """The physics' description and the residual model's."""
+        gate = self.residual.min_coverage if self.residual is not None else float("nan")
+        return (
+            f"{super().describe()} + residual model (GP over joint space, applied where its "
+            f"coverage > {gate:g})"
+        )
+
+    def to_report_dict(self) -> dict[str, Any]:
+        """The physics' summary and the residual model's (:meth:`ResidualModel.summary`)."""
+        out = super().to_report_dict()
+        if self.residual is not None:
+            out["residual_model"] = self.residual.summary()
+        return out

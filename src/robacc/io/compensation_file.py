@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,26 @@ from robacc.kinematics.predictor import Predictor
 
 COMPENSATION_FORMAT = 1
 MAX_LISTED_ERRORS = 5
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualColumns:
+    """What a residual model says at the compensated joints, per target.
+
+    Attributes
+    ----------
+    std_m : ndarray, shape (n,)
+        Predicted 3-D standard deviation of the model error at the target [m]
+        (``ResidualPrediction.std_3d``: the GP's where it corrects, the prior where it does not).
+    covered : ndarray of bool, shape (n,)
+        Whether the residual model corrects there (coverage above its gate).
+    summary : dict
+        The model's settings (``ResidualModel.summary``) for compensation.json.
+    """
+
+    std_m: Any
+    covered: Any
+    summary: dict[str, Any] = field(default_factory=dict)
 
 
 def check_compensation(comp: Compensation, points: tuple[str, ...]) -> None:
@@ -52,6 +73,7 @@ def compensation_document(
     calibration: str,
     targets: str,
     tcp: str = "probe",
+    residual: ResidualColumns | None = None,
 ) -> dict[str, Any]:
     """The ``compensation.json`` content (docs/compensation.md)."""
     dq = np.degrees(joint_changes(comp))
@@ -70,9 +92,10 @@ def compensation_document(
                 "q_nominal_deg": [float(v) for v in np.degrees(comp.q_nominal[i])],
                 "unobservable": comp.unobservable[i],
             }
+            | _residual_fields(comp, residual, i)
         )
     c_mm = comp.correction_m * 1e3
-    return {
+    doc = {
         "format": COMPENSATION_FORMAT,
         "generator": f"robacc {__version__}",
         "robot": predictor.model.name,
@@ -110,6 +133,31 @@ def compensation_document(
         },
         "points": rows,
     }
+    if residual is not None:
+        std_mm = np.asarray(residual.std_m, dtype=float) * 1e3
+        doc["residual_model"] = {
+            **residual.summary,
+            "applies": "the compensated joints solve predictor(q) + correction(q) = target where "
+            "the residual model covers the target (covered), predictor(q) = target elsewhere",
+            "covered_fraction": float(np.mean(residual.covered)) if len(points) else 0.0,
+            "max_predicted_std_mm": float(np.max(std_mm)) if len(points) else 0.0,
+        }
+    return doc
+
+
+def _residual_fields(
+    comp: Compensation, residual: ResidualColumns | None, i: int
+) -> dict[str, Any]:
+    """What the residual model says at target ``i`` (nothing without one)."""
+    out: dict[str, Any] = {}
+    if residual is not None:
+        c = comp.position_correction_m[i]
+        out = {
+            "covered": bool(residual.covered[i]),
+            "predicted_std_mm": float(residual.std_m[i] * 1e3),
+            "residual_correction_mm": [float(v * 1e3) for v in c],
+        }
+    return out
 
 
 def write_compensation(
@@ -123,6 +171,7 @@ def write_compensation(
     targets: str,
     tcp: str = "probe",
     extra_files: dict[str, str] | None = None,
+    residual: ResidualColumns | None = None,
 ) -> list[Path]:
     """Write ``compensated.csv``, ``compensation.json`` (and ``extra_files``, e.g. a program).
 
@@ -150,6 +199,9 @@ def write_compensation(
         "correction_mm": comp.correction_m * 1e3,
         "correction_deg": np.degrees(comp.correction_rad),
     }
+    if residual is not None:
+        extra["predicted_std_mm"] = np.asarray(residual.std_m, dtype=float) * 1e3
+        extra["covered"] = np.asarray(residual.covered, dtype=bool).astype(float)
     # Render the CSV through write_poses into memory first: its checks run before anything exists.
     import tempfile
 
@@ -165,6 +217,7 @@ def write_compensation(
         calibration=calibration,
         targets=targets,
         tcp=tcp,
+        residual=residual,
     )
     files["compensation.json"] = json.dumps(doc, indent=1, allow_nan=False) + "\n"
     out.mkdir(parents=True, exist_ok=True)

@@ -23,8 +23,8 @@ each (``benchmarks/bench_compensate.py``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -86,6 +86,10 @@ class Compensation:
         :func:`unobservable_directions`).
     errors : tuple of (str or None)
         Why a point has no compensation (unreachable, beyond a joint limit, singular, ...).
+    position_correction_m : ndarray, shape (n, 3)
+        The base-frame position correction [m] added to the calibrated TCP position at ``q``
+        (``compensate(position_correction=...)``, e.g. a residual model's); zero without one,
+        NaN where ``errors[i]`` is set.
     """
 
     q: FloatArray
@@ -100,6 +104,7 @@ class Compensation:
     correction_rad: FloatArray
     unobservable: tuple[dict[str, list[list[float]]], ...]
     errors: tuple[str | None, ...]
+    position_correction_m: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def ok(self) -> NDArray[np.bool_]:
@@ -640,6 +645,7 @@ def compensate(
     max_joint_change_rad: float = 0.1,
     unobservable: bool = True,
     tcp: str = "auto",
+    position_correction: Callable[[FloatArray], ArrayLike] | None = None,
 ) -> Compensation:
     """Compensated joints: the inverse kinematics of the full calibrated predictor.
 
@@ -670,6 +676,14 @@ def compensate(
         Also work out the unobservable pose directions of every point (:func:`unobservable_directions`).
     tcp : {"auto", "probe", "tool"}
         Which point is the TCP (:func:`tcp_offset`).
+    position_correction : callable, optional
+        ``c(q (k, n_joints) [rad]) -> (k, 3) [m]``: a base-frame correction the TCP position gets
+        on top of the predictor (a residual model's, :class:`robacc.io.residual_file`; it is the
+        probe's, so with ``tcp="tool"`` it is taken as the same translation of the tool point). The
+        joints then solve ``predict(q) + c(q) = target``: Newton on the target moved by ``-c(q)``,
+        repeated with ``c`` at the new joints until ``c`` changes by less than ``tol_m`` (``c``
+        varies over tenths of a radian and the joints move by milliradians, so two or three
+        rounds do). ``residual_m`` is measured against the corrected prediction.
 
     Returns
     -------
@@ -694,7 +708,22 @@ def compensate(
     q, iters, converged = _newton(
         predictor, T, X, q0, active, max_iter=max_iter, tol_m=tol_m, tol_rad=tol_rad
     )
-    res_m, res_rad, rel = _final_state(predictor, ref, T, X, q, active, singular_tol)
+    T_goal, offsets = T, np.zeros((n, 3))
+    if position_correction is not None:
+        T_goal, offsets, q, iters, converged = _with_correction(
+            predictor,
+            T,
+            X,
+            q,
+            active,
+            position_correction,
+            iters=iters,
+            converged=converged,
+            max_iter=max_iter,
+            tol_m=tol_m,
+            tol_rad=tol_rad,
+        )
+    res_m, res_rad, rel = _final_state(predictor, ref, T_goal, X, q, active, singular_tol)
     nom_labels = _check_solutions(
         ref,
         q0,
@@ -716,6 +745,7 @@ def compensate(
     corr_rad[bad] = np.nan
     res_m[bad] = np.nan
     res_rad[bad] = np.nan
+    offsets[bad] = np.nan
     return Compensation(
         q=q,
         q_nominal=q0,
@@ -729,7 +759,65 @@ def compensate(
         correction_rad=corr_rad,
         unobservable=_unobservable_of(predictor, q, X, bad, unobservable),
         errors=tuple(errors),
+        position_correction_m=offsets,
     )
+
+
+#: Rounds of the position-correction fixed point at most (see ``compensate``).
+CORRECTION_ROUNDS = 6
+
+
+def _correction_at(
+    correction: Callable[[FloatArray], ArrayLike], q: FloatArray, active: NDArray[np.bool_]
+) -> FloatArray:
+    """``correction(q)`` on the active rows (zero elsewhere), checked: shape (n, 3) [m]."""
+    out = np.zeros((q.shape[0], 3))
+    idx = np.flatnonzero(active)
+    if idx.size:
+        c = np.asarray(correction(q[idx]), dtype=float)
+        if c.shape != (idx.size, 3) or not np.all(np.isfinite(c)):
+            raise EstimationError(
+                f"Expected the position correction to give finite (n, 3) [m], got {c.shape}"
+            )
+        out[idx] = c
+    return out
+
+
+def _with_correction(
+    predictor: Predictor,
+    T: FloatArray,
+    X: FloatArray,
+    q: FloatArray,
+    active: NDArray[np.bool_],
+    correction: Callable[[FloatArray], ArrayLike],
+    *,
+    iters: NDArray[np.int64],
+    converged: NDArray[np.bool_],
+    max_iter: int,
+    tol_m: float,
+    tol_rad: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+    """Joints with ``predict(q) X + c(q)`` on the targets: the fixed point of Newton on the targets
+    moved by ``-c(q)``. Returns the moved targets, ``c`` at the joints, joints, iterations and
+    convergence (a row whose ``c`` has not settled after :data:`CORRECTION_ROUNDS` is not
+    converged)."""
+    c = np.zeros((q.shape[0], 3))
+    settled = np.zeros(q.shape[0], dtype=bool)
+    T_goal = T
+    for _ in range(CORRECTION_ROUNDS):
+        live = active & converged
+        c_new = _correction_at(correction, np.nan_to_num(q), live)
+        settled = np.max(np.abs(c_new - c), axis=1) < tol_m
+        c = c_new
+        if settled[live].all():
+            break
+        T_goal = T.copy()
+        T_goal[:, :3, 3] -= c
+        q, more, converged = _newton(
+            predictor, T_goal, X, q, live, max_iter=max_iter, tol_m=tol_m, tol_rad=tol_rad
+        )
+        iters = iters + more
+    return T_goal, c, q, iters, converged & settled
 
 
 def joint_changes(comp: Compensation) -> FloatArray:
