@@ -7,6 +7,8 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from robacc.estimation.density import CoverageMetric
     from robacc.estimation.residual_model import ResidualModel
     from robacc.kinematics.model import RobotModel
@@ -142,13 +144,11 @@ def _write_density(args: argparse.Namespace, design: Any) -> list[str]:
     """The Poses CSV (with ``covers``) and, with ``--program``, a robot program that visits the
     poses once in their order by joint moves (one branch); every output is checked before the
     first is written. Returns the ``wrote ...`` lines."""
-    from pathlib import Path
 
     written: list[str] = []
     options: dict[str, Any] = {}
     dialect = getattr(args, "program", None)
     if dialect:
-        from robacc.cli.plan import _program_dir
         from robacc.io import programs
         from robacc.io.atomic import check_distinct, check_output_dir, check_output_file
 
@@ -184,6 +184,13 @@ def _write_density(args: argparse.Namespace, design: Any) -> list[str]:
         out = write_program(design.poses, _program_dir(args), dialect=dialect, **options)
         written += [f"wrote {p}" for p in out]
     return written
+
+
+def _program_dir(args: argparse.Namespace) -> Path:
+    """``--program-dir``, else the directory of ``-o``, else the working directory (as ``plan``)."""
+    from pathlib import Path
+
+    return Path(args.program_dir or (Path(args.output).parent if args.output else "."))
 
 
 def _check_density_outputs(args: argparse.Namespace) -> None:
