@@ -215,3 +215,92 @@ def test_dev_zero_is_refused_without_filling_memory() -> None:
         read_measurements("/dev/zero")
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
     assert grown_mb < 64
+
+
+# ------------------------------------------------------- the byte-level number parser (no objects)
+
+canonical = st.builds(
+    lambda sign, whole, frac: sign + whole + ("." + frac if frac else ""),
+    st.sampled_from(["", "-"]),
+    st.text(alphabet=string.digits, min_size=1, max_size=16),
+    st.text(alphabet=string.digits, max_size=15),
+).filter(lambda c: len(c) <= 17)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    rows=st.lists(st.lists(canonical, min_size=3, max_size=3), min_size=1, max_size=40),
+    crlf=st.booleans(),
+    names=st.lists(st.sampled_from(["P1", "P2", "a b", "Ä", "x" * 17, "P1 "]), min_size=1),
+)
+def test_plain_numbers_agree_bit_for_bit(rows, crlf, names):
+    """Columns of plain ``-?digits[.digits]`` cells (the byte-level parser's): the same values as
+    ``float`` and the same messages; names repeated, with blanks, non-ASCII, longer than 16 bytes."""
+    eol = "\r\n" if crlf else "\n"
+    lines = ["point,a,b,c"] + [",".join([names[i % len(names)], *r]) for i, r in enumerate(rows)]
+    data = (eol.join(lines) + eol).encode()
+    fast, cells = _both(data)
+    assert fast is not None
+    _compare(fast, cells)
+
+
+def test_byte_parser_equals_float_on_many_numbers() -> None:
+    """2 * 10^5 random plain numbers, 1 to 14 digits, every position of the point, in one table:
+    each value is Python's ``float`` of its cell, bit for bit (the rounding of the division
+    included), and beyond 2**53 the exact fallback is taken."""
+    from robacc.io.csvtable import _fast_block
+
+    rng = np.random.default_rng(7)
+    n = 200_000
+    digits = rng.integers(1, 15, n)  # with a sign and a point: at most 16 bytes
+    cells = []
+    values = (rng.random(n) * 10.0**digits).astype(np.int64)
+    cuts = (rng.random(n) * (digits + 1)).astype(np.int64)
+    rows = zip(digits.tolist(), values.tolist(), cuts.tolist(), strict=True)
+    for k, (nd, v, cut) in enumerate(rows):
+        body = f"{v:0{nd}d}"  # leading zeros kept
+        text = body if cut in (0, nd) else body[:cut] + "." + body[cut:]
+        cells.append(("-" if k % 3 == 0 else "") + text)
+    cells += ["9007199254740993", "9999999999999999", "-123456789012345", "1234567890.12345"]
+    cells += ["-0", "0.0", "-0.0000000000001", "0007", "9007199254740992"]
+    data = ("a,b\n" + "".join(f"{c},1\n" for c in cells)).encode()
+    got = _fast_block(data[4:], 2, 2, ord(","))
+    assert got is not None and got[3] is not None
+    from robacc.io.csvtable import _vector_numbers
+
+    parsed = _vector_numbers(got[3], 0, False)
+    assert parsed is not None
+    expected = np.array([float(c) for c in cells])
+    assert parsed[0].tobytes() == expected.tobytes()
+    assert parsed[1] is False  # points: not a column of whole numbers
+
+
+@pytest.mark.parametrize(
+    "cell",
+    [
+        "+1",
+        "1.",
+        ".5",
+        "-.5",
+        "1e3",
+        " 1",
+        "1 ",
+        "--1",
+        "1-",
+        "1.2.3",
+        "",
+        "-",
+        ".",
+        "1,5",
+        "12345678901234567",
+    ],
+)
+def test_byte_parser_declines_what_it_does_not_parse(cell: str) -> None:
+    """Anything but a plain ``-?digits[.digits]`` of at most 16 bytes is left to the text path."""
+    from robacc.io.csvtable import _fast_block, _vector_numbers
+
+    data = f"{cell};1\n2;1\n".encode()
+    got = _fast_block(data, 2, 2, ord(";"))
+    assert got is not None and got[3] is not None
+    assert _vector_numbers(got[3], 0, False) is None
+    assert _vector_numbers(got[3], 1, False) is not None

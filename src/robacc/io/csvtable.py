@@ -18,7 +18,7 @@ import os
 import re
 import stat
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Literal
@@ -175,7 +175,8 @@ class Table:
         if col is None:
             assert self._cells is not None
             return self._cells[row][j]
-        assert self._offsets is not None
+        if self._offsets is None:
+            self._offsets = self._line_offsets()
         start = int(self._offsets[row])
         if self._raw:
             end = self._raw.find(b"\n", start)
@@ -193,6 +194,21 @@ class Table:
                 ) from None
         line = data.decode("utf-8").removesuffix("\r")
         return line.split(self._delimiter)[j].strip()
+
+    def _line_offsets(self) -> IntArray:
+        """Byte offset of each data row's line, found again in the bytes (only for messages and
+        text columns kept in the bytes: the reader does not keep them)."""
+        data = self._raw
+        try:
+            if not data:
+                data = Path(self.path).read_bytes()
+            newlines = np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == 10)
+            offsets: IntArray = newlines[np.asarray(self.lines, dtype=np.int64) - 2] + 1
+        except (OSError, IndexError):
+            raise DataFileError(
+                "changed while it was read (read it again)", path=self.path
+            ) from None
+        return offsets
 
     def error(
         self, message: str, *, row: int | None = None, column: str | None = None
@@ -515,14 +531,17 @@ def read_table(
         cells, NUL bytes, non-UTF-8 text, malformed quoting, lines longer than :data:`MAX_LINE_BYTES`,
         a file larger than :func:`max_input_bytes`.
     """
-    data, source = read_file_bytes(path)
-    fast = _read_table_fast(
-        data, source, delimiter=delimiter, decimal_comma=decimal_comma, text=set(text_columns)
-    )
-    if fast is not None:
-        if Path(path).is_file():
-            fast._raw = b""  # memory: a cell's text for a message is read again from the file
+    text = set(text_columns)
+    fast = _read_file_fast(Path(path), delimiter=delimiter, decimal_comma=decimal_comma, text=text)
+    if fast is not None:  # a cell's text for a message is read again from the file
         return fast
+    data, source = read_file_bytes(path)
+    if not Path(path).is_file():  # a stream: the bulk reader on its bytes, kept for messages
+        fast = _read_table_fast(
+            data, source, delimiter=delimiter, decimal_comma=decimal_comma, text=text
+        )
+        if fast is not None:
+            return fast
     return _read_table_cells(
         data, source, delimiter=delimiter, nul=nul, decimal_comma=decimal_comma
     )
@@ -588,42 +607,137 @@ def _read_table_fast(
     None sends the file to :func:`_read_table_cells`, which finds and words the error; so this
     function only has to be sure that what it accepts, the cell-by-cell reader accepts identically.
     """
+    return _read_blocks(
+        _bytes_blocks(data),
+        source,
+        delimiter=delimiter,
+        decimal_comma=decimal_comma,
+        text=text,
+        raw=data,
+        capacity=data.count(b"\n") + 1,
+    )
+
+
+def _read_file_fast(
+    path: Path, *, delimiter: str, decimal_comma: bool, text: set[str]
+) -> Table | None:
+    """:func:`_read_table_fast` on a regular file read block by block (its whole bytes are never
+    held: memory), or None if it is not a regular file within the cap or not in the common shape
+    (the caller then reads it whole, which words every error)."""
+    try:
+        fh = open(path, "rb")
+    except OSError:
+        return None
+    with fh:
+        st = os.fstat(fh.fileno())
+        cap = max_input_bytes()
+        if not stat.S_ISREG(st.st_mode) or st.st_size > cap:
+            return None
+        capacity = 1  # one more than the line ends (a first pass: the columns' size, memory)
+        while chunk := fh.read(_BLOCK_BYTES):
+            capacity += chunk.count(b"\n")
+        fh.seek(0)
+        return _read_blocks(
+            _file_blocks(fh, cap),
+            str(path),
+            delimiter=delimiter,
+            decimal_comma=decimal_comma,
+            text=text,
+            raw=b"",
+            capacity=capacity,
+        )
+
+
+_END = object()
+
+
+def _bytes_blocks(data: bytes) -> Iterator[bytes | None]:
+    """``data`` in blocks of whole lines of about ``_BLOCK_BYTES``."""
+    pos = 0
+    while pos < len(data):
+        end = _block_end(data, pos)
+        yield data[pos:end]
+        pos = end
+
+
+def _file_blocks(fh: IO[bytes], cap: int) -> Iterator[bytes | None]:
+    """A file in blocks of whole lines of about ``_BLOCK_BYTES`` (the last may lack its line end);
+    None (and the end) if a line is longer than :data:`MAX_LINE_BYTES` or the file than ``cap``."""
+    carry = b""
+    total = 0
+    while True:
+        chunk = fh.read(_BLOCK_BYTES)
+        if not chunk:
+            if carry:
+                yield carry
+            return
+        total += len(chunk)
+        if total > cap:
+            yield None
+            return
+        buf = carry + chunk if carry else chunk
+        k = buf.rfind(b"\n")
+        if k < 0:
+            carry = buf
+            if len(carry) > MAX_LINE_BYTES + 1:
+                yield None
+                return
+            continue
+        yield buf[: k + 1]
+        carry = buf[k + 1 :]
+
+
+def _read_blocks(
+    blocks: Iterator[bytes | None],
+    source: str,
+    *,
+    delimiter: str,
+    decimal_comma: bool,
+    text: set[str],
+    raw: bytes,
+    capacity: int,
+) -> Table | None:
+    """The bulk reader over blocks of whole lines (the first holds the header), or None.
+
+    ``capacity``: at least the number of data rows (the number of line ends plus one).
+    """
     if len(delimiter) != 1 or delimiter in ' \t\r\n"' or not delimiter.isascii():
         return None
-    if b"\0" in data or b'"' in data or data.count(b"\r") != data.count(b"\r\n"):
+    first = next(blocks, _END)
+    if not isinstance(first, bytes):
         return None
-    found = _fast_header(data, delimiter)
+    found = _fast_header(first, delimiter)
     if found is None:
         return None
     header, header_line, pos = found
     n = len(header)
     sep = ord(delimiter)
-    cols = _FastColumns(header, text, decimal_comma)
-    offsets: list[IntArray] = []
-    row_lines: list[IntArray] = []
+    cols = _FastColumns(header, text, decimal_comma, capacity)
     blank: list[int] = []
     number = header_line + 1  # the line after the header
-    while pos < len(data):
-        end = _block_end(data, pos)
-        rows = _fast_block(data[pos:end], number, n, sep, delimiter)
-        if rows is None:
+    block: object = first
+    while block is not _END:
+        if not isinstance(block, bytes):
+            return None  # declined by the reader of the blocks
+        if b"\0" in block or b'"' in block:
             return None
-        starts, numbers, blank_here, flat, n_lines = rows
-        number += n_lines
-        blank += blank_here
-        if len(starts):
-            offsets.append(starts + pos)
-            row_lines.append(numbers)
-            cols.add(flat)
-        pos = end
-    if not offsets:
+        if b"\r" in block and block.count(b"\r") != block.count(b"\r\n"):
+            return None
+        if pos < len(block):
+            rows = _fast_block(block[pos:] if pos else block, number, n, sep)
+            if rows is None:
+                return None
+            _, numbers, blank_here, cells, n_lines = rows
+            number += n_lines
+            blank += blank_here
+            if cells is not None:
+                cols.add(cells, numbers)
+        pos = 0
+        block = next(blocks, _END)
+    if not cols.rows:
         return None
     notes = (f"skipped {len(blank)} blank line(s) (lines {_ranges(blank)})",) if blank else ()
-    columns = cols.finish()
-    lines = np.concatenate(row_lines)
-    del row_lines
-    starts_all = np.concatenate(offsets)
-    del offsets
+    columns, lines = cols.finish()
     return Table(
         source,
         header,
@@ -631,8 +745,7 @@ def _read_table_fast(
         lines=lines,
         notes=notes,
         columns=columns,
-        raw=data,
-        offsets=starts_all,
+        raw=raw,
         delimiter=delimiter,
     )
 
@@ -677,13 +790,13 @@ def _block_end(data: bytes, pos: int) -> int:
 
 
 def _fast_block(
-    block: bytes, number: int, n: int, sep: int, delimiter: str
-) -> tuple[IntArray, IntArray, list[int], list[str], int] | None:
+    block: bytes, number: int, n: int, sep: int
+) -> tuple[IntArray, IntArray, list[int], _Cells | None, int] | None:
     """The rows of one block of whole lines, or None on any error (a long line, bad UTF-8, ...).
 
     Returns the rows' start offsets in the block, their 1-based line numbers (the block's first
-    line is ``number``), the line numbers of its blank lines, the cells of its rows flattened
-    row by row (``n`` per row), and the number of lines in the block.
+    line is ``number``), the line numbers of its blank lines, the cells of its rows (None if it
+    has none) and the number of lines in the block.
     """
     b = np.frombuffer(block, dtype=np.uint8)
     nl = np.flatnonzero(b == 10)
@@ -693,84 +806,291 @@ def _fast_block(
         starts, ends = starts[:-1], ends[:-1]
     if int((ends - starts).max()) > MAX_LINE_BYTES:
         return None
+    if not block.isascii():
+        try:
+            block.decode("utf-8")
+        except UnicodeDecodeError:
+            return None
     d = np.flatnonzero(b == sep)
-    count = np.searchsorted(d, ends) - np.searchsorted(d, starts)
-    try:
-        block_text = block.decode("utf-8")
-    except UnicodeDecodeError:
-        return None
     n_lines = len(starts)
     numbers = number + np.arange(n_lines, dtype=np.int64)
-    body = block_text.removesuffix("\n")
     blank: list[int] = []
-    bad = np.flatnonzero(count != n - 1)
+    if len(d) == n_lines * (n - 1):
+        # n - 1 delimiters a line on the whole; each line's first and last of its share inside
+        # it means exactly n - 1 in every line (the k-th line holds at least and at most k shares)
+        inner = d.reshape(n_lines, n - 1)
+        bad = np.flatnonzero((inner[:, 0] < starts) | (inner[:, -1] >= ends))
+    else:
+        bad = np.array([0])
     if bad.size:
-        lines_text = body.split("\n")
-        if any(lines_text[i].strip() for i in bad.tolist()):
-            return None  # a row with the wrong number of cells
+        count = np.searchsorted(d, ends) - np.searchsorted(d, starts)
+        bad = np.flatnonzero(count != n - 1)
+    if bad.size:
+        if count[bad].any():
+            return None  # a row with the wrong number of cells (a blank line holds no delimiter)
+        for i in bad.tolist():
+            if block[starts[i] : ends[i]].strip():
+                return None  # a row with one cell, not blank
         blank = numbers[bad].tolist()
         keep = np.ones(len(starts), dtype=bool)
         keep[bad] = False
-        body = "\n".join(t for t, k in zip(lines_text, keep.tolist(), strict=True) if k)
-        starts, numbers = starts[keep], numbers[keep]
+        starts, ends, numbers = starts[keep], ends[keep], numbers[keep]
     if not len(starts):
-        return starts, numbers, blank, [], n_lines
-    flat = body.replace("\n", delimiter).split(delimiter)
-    if len(flat) != n * len(starts):  # cannot happen after the counts; be sure anyway
+        return starts, numbers, blank, None, n_lines
+    # a CRLF line's cells end before its carriage return (every CR precedes a LF here)
+    ends = ends - (b[np.maximum(ends - 1, 0)] == 13)
+    inner = d.reshape(len(starts), n - 1)  # every delimiter is in a kept row, n - 1 per row
+    cell_starts = np.concatenate((starts[:, None], inner + 1), axis=1)
+    cell_ends = np.concatenate((inner, ends[:, None]), axis=1)
+    return starts, numbers, blank, _Cells(block, b, cell_starts, cell_ends, sep), n_lines
+
+
+class _Cells:
+    """The cells of one block's rows: byte ranges into the block, text made only when asked for."""
+
+    def __init__(
+        self, block: bytes, b: NDArray[np.uint8], starts: IntArray, ends: IntArray, sep: int
+    ) -> None:
+        self.block = block
+        self.b = b
+        self.starts = starts  # (rows, n) first byte of each cell
+        self.ends = ends  # (rows, n) one past its last byte (before a CR)
+        self.sep = sep
+        self._flat: list[str] | None = None
+        self._words: NDArray[np.uint64] | None = None
+
+    def texts(self, j: int) -> list[str]:
+        """Column ``j``'s cells as text, unstripped (as a split of the lines gives them)."""
+        if self._flat is None:
+            n = self.starts.shape[1]
+            body = self.block.decode("utf-8")
+            lines = body.split("\n")
+            # keep the rows only (the blank lines hold no delimiter), cut their carriage returns
+            rows = [t for t in lines if chr(self.sep) in t]
+            joined = chr(self.sep).join(t.removesuffix("\r") for t in rows)
+            flat = joined.split(chr(self.sep))
+            if len(flat) != n * len(self.starts):  # cannot happen after the counts
+                raise AssertionError("cell count")  # pragma: no cover
+            self._flat = flat
+        return self._flat[j :: self.starts.shape[1]]
+
+    def words(self, j: int, *, right: bool) -> tuple[NDArray[np.uint64], IntArray] | None:
+        """Column ``j`` as 16 bytes a cell in two little-endian words, shape (2, rows), and the
+        cell lengths.
+
+        ``right``: each cell right-aligned, padded on the left with ``'0'``; else left-aligned,
+        padded on the right with NUL. Byte ``k`` of a cell's window is byte ``k % 8`` of word
+        ``k // 8``. Two unaligned 8-byte loads per cell, no Python object per cell. None if a
+        cell is empty or longer than 16 bytes.
+        """
+        s, e = self.starts[:, j], self.ends[:, j]
+        length = e - s
+        if not len(length) or int(length.min()) == 0 or int(length.max()) > 16:
+            return None
+        if self._words is None:
+            padded = bytes(16) + self.block + bytes(16)  # block byte x is padded byte x + 16
+            self._words = np.ndarray((len(padded) - 7,), dtype="<u8", buffer=padded, strides=(1,))
+        at = e if right else s + 16
+        out = np.empty((2, len(s)), dtype=np.uint64)
+        out[0] = self._words[at]  # indexing, not np.take (which copies a strided source)
+        out[1] = self._words[at + 8]
+        if right:  # the 16 - length bytes before the cell: '0'
+            pad = 16 - length
+            for k, count in ((0, np.minimum(pad, 8)), (1, np.maximum(pad - 8, 0))):
+                low = _low_bytes(count)
+                out[k] &= ~low
+                out[k] |= _ZERO_DIGITS & low
+        else:  # the bytes after the cell: NUL
+            out[0] &= _low_bytes(np.minimum(length, 8))
+            out[1] &= _low_bytes(np.maximum(length - 8, 0))
+        return out, length
+
+
+_ALL_BYTES = np.uint64(0xFFFFFFFFFFFFFFFF)
+_ZERO_DIGITS = np.uint64(0x3030303030303030)
+_POW10 = np.array([10.0**k for k in range(17)])  # exact doubles
+_EXACT_MANTISSA = np.uint64(1 << 53)
+
+
+def _low_bytes(count: IntArray) -> NDArray[np.uint64]:
+    """Words whose ``count`` (0 to 8) low bytes are 0xFF and the others 0."""
+    shift = ((8 - count) * 4).astype(np.uint64)  # two shifts of at most 32 bits: never 64
+    result: NDArray[np.uint64] = (_ALL_BYTES >> shift) >> shift
+    return result
+
+
+def _count_bytes(mask: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """Number of True bytes of each cell, from a (2, rows * 8) boolean matrix of windows."""
+    counts = np.bitwise_count(mask.view(np.uint64))
+    result: NDArray[np.uint8] = counts[0] + counts[1]
+    return result
+
+
+def _byte_at(words: NDArray[np.uint64], at: IntArray) -> NDArray[np.uint64]:
+    """Byte ``at`` (0 to 15) of each cell's window (shape (2, rows))."""
+    word = np.where(at >= 8, words[1], words[0])
+    result: NDArray[np.uint64] = (word >> ((at & 7) * 8).astype(np.uint64)) & np.uint64(0xFF)
+    return result
+
+
+def _single_byte_at(words: NDArray[np.uint64]) -> IntArray:
+    """Position (0 to 15) of the one byte 0x01 in each window; 16 where there is none."""
+    low = np.bitwise_count(words[0] - np.uint64(1))  # a byte at k is bit 8k: k * 8 ones below
+    high = np.bitwise_count(words[1] - np.uint64(1))
+    at: IntArray = np.where(words[0] != 0, low >> 3, 8 + (high >> 3)).astype(np.int64)
+    return at
+
+
+def _sixteen_digits(w: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """The number written by the 16 digit values (0-9) of each window, first byte most
+    significant (the SWAR reduction of simdjson, per 8-byte word: 3 multiplications)."""
+    w = w * np.uint64(10) + (w >> np.uint64(8))
+    m = np.uint64(0x000000FF000000FF)
+    hi = (w & m) * np.uint64(100 + (1000000 << 32))
+    lo = ((w >> np.uint64(16)) & m) * np.uint64(1 + (10000 << 32))
+    eight = (hi + lo) >> np.uint64(32)
+    result: NDArray[np.uint64] = eight[0] * np.uint64(10**8) + eight[1]
+    return result
+
+
+def _vector_numbers(cells: _Cells, j: int, decimal_comma: bool) -> tuple[FloatArray, bool] | None:
+    """Column ``j`` as floats, parsed from the bytes without a Python object per cell.
+
+    None unless every cell is a plain ``-?digits[.digits]`` of at most 16 bytes (the caller then
+    decides from the text). Each value equals Python's ``float`` of the cell bit for bit: the
+    digits ``M`` (exact in a double when ``M <= 2**53``) divided by ``10**f`` (exact for
+    ``f <= 22``) is one correctly rounded division (Clinger's fast path, the one ``strtod``
+    takes); a cell with a larger ``M`` goes through ``float``.
+    """
+    got = cells.words(j, right=True)
+    if got is None:
         return None
-    return starts, numbers, blank, flat, n_lines
+    words, length = got
+    d = words.view(np.uint8) - np.uint8(48)  # digits 0-9; '.' 254, ',' 252, '-' 253
+    nondigit = d > 9
+    dot = d == 254
+    if decimal_comma:
+        dot |= d == 252
+    n_nd = _count_bytes(nondigit)
+    n_dot = _count_bytes(dot)
+    first_at = 16 - length  # the cell's first byte in its window
+    minus = _byte_at(words, first_at) == 45
+    has_dot = n_dot == 1
+    dot_at = _single_byte_at(dot.view(np.uint64))
+    frac = np.where(has_dot, 15 - dot_at, 0)
+    whole = np.where(has_dot, dot_at - first_at, length) - minus
+    ok = (n_dot <= 1) & (n_nd == n_dot + minus) & (whole >= 1) & (~has_dot | (frac >= 1))
+    if not ok.all():
+        return None
+    d &= nondigit.view(np.uint8) - np.uint8(1)  # non-digits (the sign, the dot) to 0
+    digits = d.view(np.uint64)
+    if has_dot.any():  # close the dot's gap: the integer part one byte up
+        cut = np.where(has_dot, dot_at, -1)  # no dot: everything is "after" it
+        below = np.stack((_low_bytes(np.clip(cut, 0, 8)), _low_bytes(np.clip(cut - 8, 0, 8))))
+        upto = np.stack((_low_bytes(np.clip(cut + 1, 0, 8)), _low_bytes(np.clip(cut - 7, 0, 8))))
+        whole_part = digits & below
+        digits = digits & ~upto
+        digits[0] |= whole_part[0] << np.uint64(8)
+        digits[1] |= (whole_part[1] << np.uint64(8)) | (whole_part[0] >> np.uint64(56))
+    mantissa = _sixteen_digits(digits)
+    out = mantissa.astype(np.float64) / _POW10[frac]
+    np.negative(out, out=out, where=minus)
+    for i in np.flatnonzero(mantissa > _EXACT_MANTISSA).tolist():
+        text = cells.texts(j)[i].strip()
+        out[i] = float(text.replace(",", ".", 1) if decimal_comma else text)
+    return out, not has_dot.any()
+
+
+def _vector_texts(cells: _Cells, j: int) -> list[str] | None:
+    """Column ``j`` as stripped, interned text, or None if a cell is longer than 16 bytes or has
+    a blank, a control or a non-ASCII character (the caller strips the text then)."""
+    got = cells.words(j, right=False)
+    if got is None:
+        return None
+    words, length = got
+    outside = (words.view(np.uint8) - np.uint8(33)) > 93  # not '!' .. '~' (or the NUL padding)
+    if int(_count_bytes(outside).sum(dtype=np.int64)) != int((16 - length).sum()):
+        return None
+    head = np.empty(len(length), dtype=bool)
+    head[0] = True
+    head[1:] = (words[0, 1:] != words[0, :-1]) | (words[1, 1:] != words[1, :-1])
+    keys = np.ascontiguousarray(words[:, head].T).view("S16").ravel()  # a run of a name: once
+    names = np.array(list(map(sys.intern, keys.astype("U16").tolist())), dtype=object)
+    out: list[str] = names[np.cumsum(head) - 1].tolist()
+    return out
 
 
 class _FastColumns:
     """The columns of :func:`_read_table_fast` as they are read, block by block.
 
-    Each column is "num" (float pieces, joined at the end), "text" (stripped, interned strings)
-    or "raw" (a number column that turned out not to be one after some blocks: recovered from
-    the bytes when asked).
+    Each column is "num" (floats), "text" (stripped, interned strings) or "raw" (a number column
+    that turned out not to be one after some blocks: recovered from the bytes when asked). The
+    columns are allocated once at ``capacity`` rows (at least the number of rows) and filled in
+    place: no pieces to join, so the memory of a column is never held twice.
     """
 
-    def __init__(self, header: tuple[str, ...], text: set[str], decimal_comma: bool) -> None:
+    def __init__(
+        self, header: tuple[str, ...], text: set[str], decimal_comma: bool, capacity: int
+    ) -> None:
         n = len(header)
         self.header = header
         self.text = text
         self.decimal_comma = decimal_comma
+        self.capacity = capacity
+        self.rows = 0
         self.kinds: list[str] = ["?"] * n  # "num", "text", "raw"
-        self.pieces: list[list[FloatArray]] = [[] for _ in range(n)]
+        self.values: list[FloatArray | None] = [None] * n
         self.integral = [True] * n
-        self.texts: list[list[str]] = [[] for _ in range(n)]
+        self.texts: list[list[str] | None] = [None] * n
+        self.lines = np.empty(capacity, dtype=np.int64)
 
-    def add(self, flat: list[str]) -> None:
-        """Add the cells of one block's rows, flattened row by row."""
-        n = len(self.header)
-        kinds, pieces, texts = self.kinds, self.pieces, self.texts
-        for j in range(n):
-            col = flat[j::n]
+    def add(self, cells: _Cells, numbers: IntArray) -> None:
+        """Add the cells of one block's rows, and their line numbers."""
+        kinds, values, texts = self.kinds, self.values, self.texts
+        at, k = self.rows, len(numbers)
+        if at + k > self.capacity:  # cannot happen (the capacity counts the line ends)
+            raise AssertionError("more rows than lines")  # pragma: no cover
+        self.lines[at : at + k] = numbers
+        for j in range(len(self.header)):
             if kinds[j] == "?":
                 kinds[j] = "text" if self.header[j] in self.text else "num"
             if kinds[j] == "num":
-                parsed = _bulk_numbers(col, self.decimal_comma)
+                parsed = _vector_numbers(cells, j, self.decimal_comma)
                 if parsed is None:
-                    kinds[j] = "raw" if pieces[j] else "text"
-                    pieces[j] = []
+                    parsed = _bulk_numbers(cells.texts(j), self.decimal_comma)
+                if parsed is None:
+                    kinds[j] = "raw" if at else "text"
+                    values[j] = None
                 else:
-                    pieces[j].append(parsed[0])
+                    column = values[j]
+                    if column is None:
+                        column = values[j] = np.empty(self.capacity)
+                    column[at : at + k] = parsed[0]
                     self.integral[j] &= parsed[1]
             if kinds[j] == "text":
-                # interned: a point name repeated over its cycles is stored once
-                texts[j] += map(sys.intern, map(str.strip, col))
+                fast = _vector_texts(cells, j)
+                if fast is None:  # interned: a point name repeated over its cycles is stored once
+                    fast = list(map(sys.intern, map(str.strip, cells.texts(j))))
+                texts_j = texts[j]
+                if texts_j is None:
+                    texts_j = texts[j] = [""] * self.capacity
+                texts_j[at : at + k] = fast
+        self.rows = at + k
 
-    def finish(self) -> list[list[str] | _NumberColumn | _RawColumn]:
-        """The columns for :class:`Table`."""
+    def finish(self) -> tuple[list[list[str] | _NumberColumn | _RawColumn], IntArray]:
+        """The columns for :class:`Table`, and the line number of each row."""
         columns: list[list[str] | _NumberColumn | _RawColumn] = []
+        rows = self.rows
         for j in range(len(self.header)):
-            if self.kinds[j] == "num":  # each column's pieces freed as it is joined: memory
-                columns.append(_NumberColumn(np.concatenate(self.pieces[j]), self.integral[j]))
-                self.pieces[j] = []
-            elif self.kinds[j] == "text":
-                columns.append(self.texts[j])
+            column, texts_j = self.values[j], self.texts[j]
+            if self.kinds[j] == "num" and column is not None:
+                columns.append(_NumberColumn(column[:rows], self.integral[j]))
+            elif self.kinds[j] == "text" and texts_j is not None:
+                del texts_j[rows:]
+                columns.append(texts_j)
             else:
                 columns.append(_RAW)
-        return columns
+        return columns, self.lines[:rows]
 
 
 def _bulk_numbers(col: list[str], decimal_comma: bool) -> tuple[FloatArray, bool] | None:

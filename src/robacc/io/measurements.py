@@ -104,6 +104,8 @@ def read_measurements(path: str | Path) -> Measurements:
                 row=i,
                 column="temperature_c",
             )
+    source, rows = table.path, np.asarray(table.lines, dtype=np.int64)
+    del table  # memory: every column is parsed, and Measurements copies the arrays
     return Measurements(
         point=points,
         cycle=cycle,
@@ -111,8 +113,8 @@ def read_measurements(path: str | Path) -> Measurements:
         R_tracker=R,
         q=q,
         temperature_c=temperature,
-        source=table.path,
-        rows=np.asarray(table.lines, dtype=np.int64),
+        source=source,
+        rows=rows,
     )
 
 
@@ -120,6 +122,15 @@ def _check_unique_shots(table: Table, points: tuple[str, ...], cycle: IntArray) 
     """Raise on the first row (in file order) whose (point, cycle) pair an earlier row holds."""
     if not len(points):
         return
+    # fast: distinct (hash of the name, cycle) keys mean distinct pairs; any equal key (a repeat,
+    # or rarely two names of one hash) takes the exact pass below, which finds the first repeat
+    key = np.fromiter(map(hash, points), dtype=np.int64, count=len(points))
+    key *= np.int64(1_000_003)
+    key += cycle
+    key.sort()
+    if not (key[1:] == key[:-1]).any():
+        return
+    del key
     code = {p: k for k, p in enumerate(dict.fromkeys(points))}
     index = np.fromiter(map(code.__getitem__, points), dtype=np.int64, count=len(points))
     order = np.lexsort((cycle, index))  # stable: equal pairs stay in row order
