@@ -1,16 +1,34 @@
-"""Scaling of ``assess`` in the number of poses: library call plus every rendering (JSON, Markdown,
-HTML with figures), in memory, on a synthetic campaign (no file parsing: that is the readers' row).
+"""Scaling of ``assess`` in the number of poses: the whole ``robacc assess`` command (reading the
+CSVs, screening and gates, the fit, report.json/md/html written) at n poses x 3 cycles, and the
+library call plus every rendering in memory.
 
-    .venv/bin/python benchmarks/scale_assess.py 1000 10000 100000 --method joint full
+    .venv/bin/python benchmarks/scale_assess.py                        # CLI, 10^3..10^5, joint + full
+    .venv/bin/python benchmarks/scale_assess.py 100000 --method full   # one size, one method
+    .venv/bin/python benchmarks/scale_assess.py --src /tmp/old/src     # another tree (before/after)
+    .venv/bin/python benchmarks/scale_assess.py 1000 10000 --library   # in memory, no file parsing
 
-``scale_assess(n_poses, ...)`` is the function benchmarks/run.py calls for its scaling rows.
+CLI mode: the campaign (:func:`synthetic_campaign`) is written as Poses and Measurements CSVs first
+(not timed), then ``python -m robacc assess`` runs in a fresh process; its wall time, its CPU time
+(user + sys, from ``wait4``), its peak resident memory and the 1-minute load average when it
+started are reported, and beside them the share of reading the two files (``read_poses`` and
+``read_measurements`` alone, in another fresh process). The machine may be shared: on 2 cores at a
+load of 4 the wall time is about twice the CPU time, which is the steadier number.
+
+``scale_assess(n_poses, ...)`` (library mode) is the function benchmarks/scaling.py calls for its
+scaling rows.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,7 +38,7 @@ def synthetic_campaign(n_poses: int, cycles: int = 3, seed: int = 0) -> tuple[An
     """A KR 6 at ``n_poses`` random joint vectors, a tracker 1.5 m away, 20 um noise, with
     joint-offset errors so that ``joint`` and ``full`` have something to find."""
     from robacc.datasets import Measurements, PoseSet
-    from robacc.geometry.frames import matrix_from_rotvec
+    from robacc.geometry.frames import matrix_from_rotvec, rpy_from_matrix
     from robacc.io.model_file import load_model
     from robacc.kinematics.chain import fk
 
@@ -30,7 +48,7 @@ def synthetic_campaign(n_poses: int, cycles: int = 3, seed: int = 0) -> tuple[An
     T = fk(model, q)
     actual = fk(model, q + rng.normal(0, 2e-4, 6))[:, :3, 3]
     names = tuple(f"X{i:06d}" for i in range(n_poses))
-    poses = PoseSet(points=names, p_base=T[:, :3, 3], rpy=np.zeros((n_poses, 3)), q=q)
+    poses = PoseSet(points=names, p_base=T[:, :3, 3], rpy=rpy_from_matrix(T[:, :3, :3]), q=q)
     R = matrix_from_rotvec(np.array([0.1, -0.2, 0.3]))
     p = np.repeat(actual, cycles, axis=0) + rng.normal(0, 2e-5, (n_poses * cycles, 3))
     meas = Measurements(
@@ -81,17 +99,123 @@ def scale_assess(
     }
 
 
+def write_campaign(n_poses: int, folder: Path, cycles: int = 3) -> tuple[Path, Path]:
+    """The campaign of :func:`synthetic_campaign` as ``poses.csv`` and ``measurements.csv``."""
+    from robacc.io import write_measurements, write_poses
+
+    poses_csv = folder / f"poses_{n_poses}x{cycles}.csv"
+    meas_csv = folder / f"measurements_{n_poses}x{cycles}.csv"
+    if not (poses_csv.is_file() and meas_csv.is_file()):
+        _, poses, meas = synthetic_campaign(n_poses, cycles)
+        write_poses(poses_csv, poses)
+        write_measurements(meas_csv, meas)
+    return poses_csv, meas_csv
+
+
+def _run_child(argv: list[str], env: dict[str, str]) -> tuple[float, float, float, str]:
+    """Run ``argv``; its wall time [s], CPU time (user + sys) [s], peak RSS [MB] and stdout."""
+    with tempfile.TemporaryFile("w+") as out:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.PIPE, env=env, text=True)
+        _, status, ru = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err = proc.stderr.read() if proc.stderr else ""
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv[:4])} ... failed: {err.strip()[-500:]}")
+        out.seek(0)
+        return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, out.read()
+
+
+_READ = (
+    "import json, sys, time\n"
+    "from robacc.io import read_measurements, read_poses\n"
+    "from robacc.io.model_file import load_model\n"
+    "model = load_model('kuka-kr6-r900-sixx')\n"
+    "c0 = time.process_time(); t0 = time.perf_counter()\n"
+    "read_poses(sys.argv[1], n_joints=model.n_joints, limits=model.joint_limits)\n"
+    "read_measurements(sys.argv[2])\n"
+    "print(json.dumps({'s': time.perf_counter() - t0, 'cpu_s': time.process_time() - c0}))\n"
+)
+
+
+def scale_cli(
+    n_poses: int,
+    *,
+    method: str = "joint",
+    html: bool = True,
+    cycles: int = 3,
+    folder: Path,
+    src: Path | None = None,
+) -> dict[str, Any]:
+    """The whole ``robacc assess`` command at ``n_poses`` x ``cycles`` in a fresh process.
+
+    Returns ``{"n_poses", "n_shots", "method", "html", "wall_s", "cpu_s", "peak_mb", "load",
+    "read_wall_s", "read_cpu_s", "rest_cpu_s"}``: the command's wall and CPU seconds and peak
+    resident memory, the load average when it started, the reading of the two CSVs alone (another
+    fresh process) and the command's CPU time without it. ``src``: the ``src`` folder of another
+    checkout to run instead (PYTHONPATH), for before/after comparisons.
+    """
+    poses_csv, meas_csv = write_campaign(n_poses, folder, cycles)
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+    out = folder / f"out_{method}_{n_poses}"
+    shutil.rmtree(out, ignore_errors=True)
+    argv = [sys.executable, "-m", "robacc", "assess", "--robot", "kuka-kr6-r900-sixx"]
+    argv += ["--poses", str(poses_csv), "--measurements", str(meas_csv), "--method", method]
+    argv += ["-o", str(out)] + ([] if html else ["--no-html"])
+    load = os.getloadavg()[0]
+    wall, cpu, peak, _ = _run_child(argv, env)
+    for name in ("report.json", "report.md") + (("report.html",) if html else ()):
+        if not (out / name).is_file():
+            raise RuntimeError(f"robacc assess wrote no {name}")
+    _, _, _, text = _run_child([sys.executable, "-c", _READ, str(poses_csv), str(meas_csv)], env)
+    read = json.loads(text.strip().splitlines()[-1])
+    return {
+        "n_poses": n_poses,
+        "n_shots": n_poses * cycles,
+        "method": method,
+        "html": html,
+        "wall_s": round(wall, 3),
+        "cpu_s": round(cpu, 3),
+        "peak_mb": round(peak, 1),
+        "load": round(load, 2),
+        "read_wall_s": round(read["s"], 3),
+        "read_cpu_s": round(read["cpu_s"], 3),
+        "rest_cpu_s": round(cpu - read["cpu_s"], 3),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("n", type=int, nargs="+", help="numbers of poses")
+    ap.add_argument(
+        "n", type=int, nargs="*", default=[1000, 10000, 100000], help="numbers of poses"
+    )
     ap.add_argument("--method", nargs="+", default=["joint", "full"])
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--no-html", action="store_true")
+    ap.add_argument("--library", action="store_true", help="in memory (scale_assess), no files")
+    ap.add_argument("--src", type=Path, help="run the src folder of another checkout")
+    ap.add_argument("--data", type=Path, help="folder for the CSVs and outputs (default: a temp)")
     a = ap.parse_args()
-    for method in a.method:
-        for n in a.n:
-            row = scale_assess(n, cycles=a.cycles, method=method, html=not a.no_html)
-            print(json.dumps(row), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = a.data or Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        for method in a.method:
+            for n in a.n:
+                if a.library:
+                    row = scale_assess(n, cycles=a.cycles, method=method, html=not a.no_html)
+                else:
+                    row = scale_cli(
+                        n,
+                        method=method,
+                        html=not a.no_html,
+                        cycles=a.cycles,
+                        folder=folder,
+                        src=a.src,
+                    )
+                print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from robacc.estimation.identifiability import (
 )
 from robacc.estimation.identification import dh_parameter_names, estimate
 from robacc.io import write_poses
-from robacc.io.model_file import load_deviations
+from robacc.io.model_file import load_deviations, load_model
 from robacc.kinematics.chain import tcp_position
 from robacc.simulation.campaign import paper_instrument_pose
 
@@ -252,3 +252,25 @@ def test_cli_identifiability(kuka, plan9, tmp_path):
     args.parameters = "dtheta2,dbogus"
     with pytest.raises(RobaccError, match="dbogus"):
         cli_identifiability(args, out.append)
+
+
+def test_tall_jacobian_compacted_to_its_r_factor_gives_the_same_report(monkeypatch):
+    """At many poses the analysis runs on the R factor of the column-scaled Jacobian (same J^T J):
+    the same selection, reasons and combinations as on the tall matrix itself."""
+    import robacc.estimation.identifiability as ident
+
+    model = load_model("kuka-kr6-r900-sixx")
+    rng = np.random.default_rng(11)
+    q = rng.uniform(-1.0, 1.0, (400, 6))
+    fast = identifiability_report(model, q=q)
+    monkeypatch.setattr(ident, "_compact", lambda Js: Js)
+    slow = identifiability_report(model, q=q)
+    assert fast.identifiable == slow.identifiable
+    assert fast.unidentifiable == slow.unidentifiable
+    assert fast.reasons == slow.reasons
+    assert fast.condition_number == pytest.approx(slow.condition_number, rel=1e-10)
+    big = slow.singular_values > 1e-8
+    assert np.allclose(fast.singular_values[big], slow.singular_values[big], rtol=1e-10)
+    for a, b in zip(fast.redundancies, slow.redundancies, strict=True):
+        assert a.combination.keys() == b.combination.keys()
+        assert np.allclose(list(a.combination.values()), list(b.combination.values()), rtol=1e-9)

@@ -250,3 +250,55 @@ def test_keep_outliers_keeps_and_still_lists_them():
     assert "kept (--keep-outliers)" in (gate.screening.note() or "")
     excluded, gate2 = gate_assessment(model, poses, bad)
     assert len(excluded) == len(bad) - 1 and gate2.screening.excluded
+
+
+def _screen_cycles_loop(meas: Measurements) -> tuple[list[tuple[str, int, float, float]], list]:
+    """The per-pose loop the vectorised screening replaced (the oracle): outliers in pose order."""
+    from robacc.assessment.screening import MAD_TO_SIGMA, MIN_SHOTS
+
+    names = meas.names()
+    gi, groups = group_shots(meas.point, names)
+    counts = np.array([len(g) for g in groups])
+    dev = np.full(meas.p_tracker.shape, np.nan)
+    for sel in groups:
+        dev[sel] = meas.p_tracker[sel] - np.median(meas.p_tracker[sel], axis=0)
+    ok = (gi >= 0) & (counts[np.maximum(gi, 0)] >= MIN_SHOTS)
+    pooled = MAD_TO_SIGMA * float(np.median(np.abs(dev[ok]))) if ok.any() else 0.0
+    dist = np.linalg.norm(dev, axis=1)
+    found, undecided = [], []
+    for g, name in enumerate(names):
+        sel = groups[g]
+        if counts[g] == 2:
+            thr = max(SHOT_K * pooled, SHOT_FLOOR_M)
+            gap = np.linalg.norm(meas.p_tracker[sel[0]] - meas.p_tracker[sel[1]])
+            if gap > 2 * thr:
+                undecided.append(name)
+            continue
+        if counts[g] < MIN_SHOTS:
+            continue
+        own = MAD_TO_SIGMA * float(np.median(np.abs(dev[sel])))
+        thr = max(SHOT_K * max(pooled, own), SHOT_FLOOR_M)
+        found += [(name, int(meas.cycle[i]), dist[i], thr) for i in sel[dist[sel] > thr]]
+    return found, undecided
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_vectorised_screening_equals_the_per_pose_loop(seed):
+    rng = np.random.default_rng(seed)
+    n = 300
+    counts = rng.choice([1, 2, 3, 5, 30], size=n, p=[0.1, 0.1, 0.5, 0.2, 0.1])
+    point = np.repeat([f"P{i}" for i in range(n)], counts)
+    order = rng.permutation(point.size)  # shots interleaved, as a real file may be
+    cycle = np.concatenate([np.arange(1, c + 1) for c in counts])[order]
+    centre = rng.uniform(-1, 1, (n, 3))[np.repeat(np.arange(n), counts)][order]
+    p = centre + rng.normal(0, 2e-5, centre.shape)
+    bad = rng.choice(p.shape[0], 25, replace=False)
+    p[bad] += rng.normal(0, 3e-3, (25, 3))
+    meas = Measurements(point=tuple(point[order]), cycle=cycle, p_tracker=p)
+    res = screen_cycles(meas)
+    found, undecided = _screen_cycles_loop(meas)
+    got = [(o.point, o.cycle, o.distance_mm, o.threshold_mm) for o in res.outliers]
+    assert [g[:2] for g in got] == [f[:2] for f in found]
+    assert np.allclose([g[2:] for g in got], [(d * 1e3, t * 1e3) for *_, d, t in found], rtol=1e-12)
+    assert list(res.undecided) == undecided
+    assert res.outlier_mask.sum() == len(found) > 0

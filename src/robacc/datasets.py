@@ -287,11 +287,13 @@ def group_by_point(meas: Measurements, points: list[str] | tuple[str, ...]) -> P
     -------
     PointGroups
     """
-    names = tuple(str(p) for p in points)
+    names = tuple(map(str, points))
+    distinct, codes = meas.point_codes()
+    if names == distinct:  # the shots' own names in their order (unique): the codes are the index
+        return groups_from_index(names, codes)
     lookup = {p: i for i, p in enumerate(names)}
     if len(lookup) != len(names):
         raise ValueError("Expected unique point names")
-    distinct, codes = meas.point_codes()
     remap = np.fromiter((lookup.get(p, -1) for p in distinct), dtype=np.int64, count=len(distinct))
     index = remap[codes] if len(codes) else np.zeros(0, dtype=np.int64)
     return groups_from_index(names, index)

@@ -361,6 +361,8 @@ _LARGE = 60
 drawing one bar or label per pose."""
 _MAX_CUBE_PANELS = 6
 _MAX_HTML_ROWS = 2000
+_MAX_CDF_POINTS = 2000
+"""The AP CDF of a larger set is drawn through every k-th sorted value (the caption says so)."""
 """A page is for reading: above this many poses the HTML lists the worst ones only."""
 
 
@@ -375,12 +377,19 @@ def _fig_distribution(points: Sequence[Mapping[str, Any]]) -> tuple[Any, str]:
     axes[0].set_ylabel("poses")
     axes[0].set_title("AP histogram")
     xs = np.sort(ap)
-    axes[1].plot(xs, np.arange(1, xs.size + 1) / xs.size, color="#2980b9", drawstyle="steps-post")
+    frac = np.arange(1, xs.size + 1) / xs.size
+    step = max(1, math.ceil(xs.size / _MAX_CDF_POINTS))
+    if step > 1:  # every step-th sorted value and the last: the staircase at 100 dpi unchanged
+        keep = np.unique(np.append(np.arange(step - 1, xs.size, step), xs.size - 1))
+        xs, frac = xs[keep], frac[keep]
+    axes[1].plot(xs, frac, color="#2980b9", drawstyle="steps-post")
     axes[1].set_xlabel("AP [mm]")
     axes[1].set_ylabel("fraction of poses ≤ AP")
     axes[1].set_title("AP cumulative distribution")
     axes[1].grid(alpha=0.3)
     caption = f"Distribution of AP over {ap.size} poses (histogram and empirical CDF)"
+    if step > 1:
+        caption += f"; the CDF is drawn through every {step}th of the {ap.size} sorted values"
     if rp.size:
         axes[2].hist(
             rp, bins=min(50, max(10, rp.size // 10)), color="#e67e22", histtype="stepfilled"
