@@ -36,7 +36,9 @@ def _peak_mb() -> float:
     return float("nan")
 
 
-def _one(n: int, points: tuple[int, ...], workers: int | None) -> dict[str, Any]:
+def _one(
+    n: int, points: tuple[int, ...], workers: int | None, exact_trials: int | None = None
+) -> dict[str, Any]:
     """One study in this process (call in a fresh interpreter for a clean peak)."""
     import resource
 
@@ -44,6 +46,7 @@ def _one(n: int, points: tuple[int, ...], workers: int | None) -> dict[str, Any]
 
     from robacc.studies.monte_carlo import EXACT_TRIALS, run_study
 
+    exact = EXACT_TRIALS if exact_trials is None else exact_trials
     load = os.getloadavg()[0]
     c0 = time.process_time()
     t0 = time.perf_counter()
@@ -53,6 +56,7 @@ def _one(n: int, points: tuple[int, ...], workers: int | None) -> dict[str, Any]
         methods=("joint",),
         point_sets=points,
         workers=workers,
+        exact_trials=exact,
     )
     wall = time.perf_counter() - t0
     ch = os.times()
@@ -63,7 +67,7 @@ def _one(n: int, points: tuple[int, ...], workers: int | None) -> dict[str, Any]
         "n": n,
         "points": list(points),
         "workers": workers,
-        "mode": "exact" if n <= EXACT_TRIALS else "streamed",
+        "mode": "exact" if n <= exact else "streamed",
         "s": wall,
         "cpu_s": cpu,
         "us_per_trial_cpu": cpu / n * 1e6,
@@ -77,13 +81,19 @@ def _one(n: int, points: tuple[int, ...], workers: int | None) -> dict[str, Any]
 
 
 def scale_study(
-    n: int, *, points: tuple[int, ...] = (5, 9), workers: int | None = None, timeout: float = 900
+    n: int,
+    *,
+    points: tuple[int, ...] = (5, 9),
+    workers: int | None = None,
+    exact_trials: int | None = None,
+    timeout: float = 900,
 ) -> dict[str, Any]:
     """``_one`` in a fresh interpreter with one BLAS thread; the result dict (see the module doc)."""
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     code = (
         f"import sys, json; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
-        f"from scale_study import _one; print(json.dumps(_one({n}, {tuple(points)!r}, {workers!r})))"
+        "from scale_study import _one; "
+        f"print(json.dumps(_one({n}, {tuple(points)!r}, {workers!r}, {exact_trials!r})))"
     )
     try:
         p = subprocess.run(
@@ -143,6 +153,9 @@ def main() -> None:
     ap.add_argument("--check", action="store_true", help="streamed against exact (module doc)")
     ap.add_argument("--json", type=Path, help="append the rows to this JSON file")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per size")
+    ap.add_argument(
+        "--exact-trials", type=int, default=None, help="run_study's exact_trials (0: always stream)"
+    )
     args = ap.parse_args()
     points = tuple(int(s) for s in args.points.split(","))
     if args.check:
@@ -155,7 +168,13 @@ def main() -> None:
         f"{'us/trial':>9s} {'peak MB':>8s} {'worker MB':>9s} {'load':>9s}"
     )
     for n in args.sizes:
-        r = scale_study(n, points=points, workers=args.workers, timeout=args.timeout)
+        r = scale_study(
+            n,
+            points=points,
+            workers=args.workers,
+            exact_trials=args.exact_trials,
+            timeout=args.timeout,
+        )
         rows.append(r)
         if "status" in r:
             print(f"{n:8d} {r['status']}")
