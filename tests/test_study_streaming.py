@@ -192,3 +192,22 @@ def test_bad_workers_and_exact_trials():
     for kwargs, match in ((dict(workers=0), "workers"), (dict(exact_trials=-1), "exact_trials")):
         with pytest.raises(EstimationError, match=match):
             mc.run_study(n_trials=5, rng=np.random.default_rng(0), **kwargs)
+
+
+class _WrongShape:
+    def sample(self, rng: np.random.Generator, points: np.ndarray) -> np.ndarray:
+        return np.zeros((1, 2))
+
+    def to_dict(self) -> dict:
+        return {"model": "wrong-shape"}
+
+
+def test_an_error_in_a_worker_is_the_same_clear_error():
+    with pytest.raises(EstimationError, match="Expected the noise model to return shape"):
+        mc.run_study(
+            n_trials=400,
+            rng=np.random.default_rng(0),
+            noise=_WrongShape(),
+            workers=2,
+            chunk_size=100,
+        )
