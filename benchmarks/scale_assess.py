@@ -60,7 +60,12 @@ def synthetic_campaign(n_poses: int, cycles: int = 3, seed: int = 0) -> tuple[An
 
 
 def scale_assess(
-    n_poses: int, *, cycles: int = 3, method: str = "joint", html: bool = True
+    n_poses: int,
+    *,
+    cycles: int = 3,
+    method: str = "joint",
+    html: bool = True,
+    html_child: bool = False,
 ) -> dict[str, Any]:
     """Time [s] and peak memory [MB] of assess + report.json/md/html for ``n_poses``.
 
@@ -68,7 +73,9 @@ def scale_assess(
     "cpu_s", "peak_mb"}`` (wall-clock seconds, and the process's CPU seconds: on a shared machine
     the CPU time is the steadier number); the campaign's construction is not timed. ``peak_mb`` is the process's peak
     resident size (campaign included; run one size per process for a clean number), not
-    tracemalloc's (which would slow numpy-heavy code several-fold).
+    tracemalloc's (which would slow numpy-heavy code several-fold). ``html_child``: report.html
+    rendered by :func:`robacc.report.html.start_report_html` (a forked child, on the second core)
+    while report.json and report.md render here; the CPU time counts the child's too.
     """
     import resource
 
@@ -77,11 +84,27 @@ def scale_assess(
     from robacc.report.json import report_document
 
     model, poses, meas = synthetic_campaign(n_poses, cycles)
+
+    def children() -> float:
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return ru.ru_utime + ru.ru_stime
+
+    k0 = children()
     c0 = time.process_time()
     t0 = time.perf_counter()
     result = assess(model, poses, meas, method=method)
     t1 = time.perf_counter()
-    texts = render_outputs(report_document(result), html=html)
+    doc = report_document(result)
+    if html_child:  # report.html in a forked child while report.json/md render here
+        from robacc.report.html import start_report_html
+        from robacc.report.json import report_json
+        from robacc.report.markdown import report_markdown
+
+        pending = start_report_html(doc)
+        texts = {"report.json": report_json(doc), "report.md": report_markdown(doc)}
+        texts["report.html"] = pending()
+    else:
+        texts = render_outputs(doc, html=html)
     t2 = time.perf_counter()
     c2 = time.process_time()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -91,10 +114,11 @@ def scale_assess(
         "n_shots": n_poses * cycles,
         "method": method,
         "html": html,
+        "html_child": html_child,
         "assess_s": round(t1 - t0, 3),
         "render_s": round(t2 - t1, 3),
         "total_s": round(t2 - t0, 3),
-        "cpu_s": round(c2 - c0, 3),
+        "cpu_s": round(c2 - c0 + children() - k0, 3),
         "peak_mb": round(peak / 2**20, 1),
     }
 
@@ -110,6 +134,19 @@ def write_campaign(n_poses: int, folder: Path, cycles: int = 3) -> tuple[Path, P
         write_poses(poses_csv, poses)
         write_measurements(meas_csv, meas)
     return poses_csv, meas_csv
+
+
+def _write_campaign_apart(n_poses: int, folder: Path, cycles: int) -> tuple[Path, Path]:
+    """:func:`write_campaign` in another process: a child's peak RSS (``wait4``) starts from its
+    parent's at the fork, so the campaign must not grow this process."""
+    code = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})\n"
+        "from pathlib import Path\n"
+        "from scale_assess import write_campaign\n"
+        f"write_campaign({n_poses}, Path({str(folder)!r}), {cycles})\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    return write_campaign(n_poses, folder, cycles)  # both files exist: only the names
 
 
 def _run_child(argv: list[str], env: dict[str, str]) -> tuple[float, float, float, str]:
@@ -156,7 +193,7 @@ def scale_cli(
     fresh process) and the command's CPU time without it. ``src``: the ``src`` folder of another
     checkout to run instead (PYTHONPATH), for before/after comparisons.
     """
-    poses_csv, meas_csv = write_campaign(n_poses, folder, cycles)
+    poses_csv, meas_csv = _write_campaign_apart(n_poses, folder, cycles)
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
@@ -196,6 +233,9 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--no-html", action="store_true")
     ap.add_argument("--library", action="store_true", help="in memory (scale_assess), no files")
+    ap.add_argument(
+        "--html-child", action="store_true", help="library mode: report.html in a forked child"
+    )
     ap.add_argument("--src", type=Path, help="run the src folder of another checkout")
     ap.add_argument("--data", type=Path, help="folder for the CSVs and outputs (default: a temp)")
     a = ap.parse_args()
@@ -205,7 +245,13 @@ def main() -> None:
         for method in a.method:
             for n in a.n:
                 if a.library:
-                    row = scale_assess(n, cycles=a.cycles, method=method, html=not a.no_html)
+                    row = scale_assess(
+                        n,
+                        cycles=a.cycles,
+                        method=method,
+                        html=not a.no_html,
+                        html_child=a.html_child,
+                    )
                 else:
                     row = scale_cli(
                         n,

@@ -317,3 +317,33 @@ def test_no_empty_identified_section():
     doc = _doc()
     doc["identified"] = {}
     assert "<h2>Identified parameters</h2>" not in render_report_html(doc)
+
+
+def test_started_in_a_child_process_gives_the_same_page():
+    from robacc.report.html import start_report_html
+
+    doc = _doc()
+    pending = start_report_html(doc)
+    assert pending() == render_report_html(doc)
+
+
+def test_a_failure_of_the_child_renderer_is_raised_by_the_call():
+    from robacc.report.html import start_report_html
+
+    pending = start_report_html({"points": "not a list"})
+    with pytest.raises(ValueError, match="'points' list"):
+        pending()
+
+
+def test_large_set_cdf_is_decimated_and_says_so():
+    from robacc.report.html import _MAX_CDF_POINTS, _fig_distribution
+
+    rng = np.random.default_rng(2)
+    n = 3 * _MAX_CDF_POINTS + 7
+    points = [{"AP_mm": float(a), "RP_mm": None} for a in rng.gamma(4.0, 0.05, n)]
+    fig, caption = _fig_distribution(points)
+    line = fig.axes[1].get_lines()[0]
+    assert len(line.get_xdata()) <= _MAX_CDF_POINTS + 1
+    assert line.get_xdata()[-1] == max(p["AP_mm"] for p in points)  # the staircase ends at 1
+    assert line.get_ydata()[-1] == 1.0
+    assert f"every 4th of the {n} sorted values" in caption

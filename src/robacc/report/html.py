@@ -15,7 +15,7 @@ import html
 import io
 import math
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -895,6 +895,62 @@ def render_report_html(
     out += _figures(doc, names, points, pc, pa, res)
     out.append("</body></html>")
     return "\n".join(out) + "\n"
+
+
+def start_report_html(doc: Mapping[str, Any], **kw: Any) -> Callable[[], str]:
+    """Begin :func:`render_report_html` in a forked process; call the result for the page.
+
+    The page's figures (matplotlib: its import and three PNGs, seconds at any size) are the
+    largest single cost of ``robacc assess`` after the fit; rendered in a child process they
+    overlap report.json and report.md on a second core. The page is the same string; an error of
+    the renderer is raised again by the call. Without ``fork`` (Windows, macOS' default), the call
+    renders in this process.
+
+    Returns
+    -------
+    callable () -> str
+        Waits for the child and returns the page (call it once).
+    """
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        return lambda: render_report_html(doc, **kw)
+    ctx = mp.get_context("fork")
+    receiver, sender = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_render_in_child, args=(sender, doc, kw), daemon=True)
+    proc.start()
+    sender.close()
+
+    def result() -> str:
+        try:
+            ok, payload = receiver.recv()
+        except EOFError:
+            proc.join()
+            from robacc.errors import RobaccError
+
+            raise RobaccError(
+                f"the report.html renderer ended without a page (exit code {proc.exitcode})"
+            ) from None
+        finally:
+            receiver.close()
+        proc.join()
+        if ok:
+            return str(payload)
+        raise payload
+
+    return result
+
+
+def _render_in_child(conn: Any, doc: Mapping[str, Any], kw: dict[str, Any]) -> None:
+    """The child of :func:`start_report_html`: the page, or the exception, through ``conn``."""
+    try:
+        page = render_report_html(doc, **kw)
+    except BaseException as exc:  # every failure goes back to the parent
+        conn.send((False, exc))
+    else:
+        conn.send((True, page))
+    finally:
+        conn.close()
 
 
 def write_report_html(doc: Mapping[str, Any], path: Path | str, **kw: Any) -> None:
