@@ -51,6 +51,13 @@ def _calibrated(args: argparse.Namespace) -> Predictor:
             "calibrated predictor to the poses)"
         )
     predictor = load_calibration(args.calibration)
+    if not getattr(args, "no_residual", False):
+        from robacc.io.residual_file import has_residual_model, load_hybrid
+
+        if has_residual_model(args.calibration):
+            # the physics plus DIR/residual_model.npz where it covers (refused if not this
+            # calibration's)
+            predictor = load_hybrid(args.calibration, predictor)
     robot = getattr(args, "robot", None)
     if robot:
         toml = Path(args.calibration) / "model.toml"
@@ -150,6 +157,11 @@ def _assess_ipa(
     method = "registration" if args.method == "joint" and not args.method_given else args.method
     cond = _conditions(args, model, series)
     result = assess_cube_series(model, series, method=method, predictor=predictor, conditions=cond)
+    if getattr(predictor, "residual", None) is not None:
+        from robacc.assessment.cube_series import cube_dataset
+
+        poses, _, _ = cube_dataset(model, series)
+        args.residual_joints = (poses.points, poses.q)
     return result, [Path(str(series.source))]
 
 
@@ -190,7 +202,19 @@ def _assess_files(args: argparse.Namespace, model: RobotModel, predictor: Any) -
         predictor=predictor,
         conditions=_conditions(args, model, meas),
     )
+    args.residual_joints = (poses.points, poses.q)
     return result, gate
+
+
+def _add_residual(doc: dict[str, Any], predictor: Any, args: argparse.Namespace) -> None:
+    """Per pose the hybrid predictor's predicted std and coverage (report.json, report.md)."""
+    if getattr(predictor, "residual", None) is None:
+        return
+    from robacc.report.json import add_residual_columns
+
+    points, q = args.residual_joints
+    pred = predictor.residual_at(q)
+    add_residual_columns(doc, points, pred.std_3d, pred.applied, predictor.residual.summary())
 
 
 def render_outputs(doc: dict[str, Any], *, html: bool, verbose: bool = False) -> dict[str, str]:
@@ -242,6 +266,7 @@ def run_assess(args: argparse.Namespace, say: Callable[[str], None]) -> int:
         data_files = []
     result = dataclasses.replace(result, provenance=_provenance(_inputs(args) + data_files))
     doc: dict[str, Any] = report_document(result)
+    _add_residual(doc, predictor, args)
     # ---- gates after the fit (plausibility of the result; records screening and overrides)
     finish_assessment(doc, model, gate, accept=bool(getattr(args, "accept_implausible", False)))
     texts = render_outputs(doc, html=not getattr(args, "no_html", False))
@@ -270,6 +295,13 @@ def register(sub: Any) -> None:
         metavar="DIR",
         help="assess with the full calibrated predictor of `robacc calibrate -o DIR` (model.toml "
         "plus the joint terms and mounting tilt of calibration.json); --method registration only",
+    )
+    s.add_argument(
+        "--no-residual",
+        action="store_true",
+        help="with --calibration: ignore DIR/residual_model.npz (robacc calibrate --residual "
+        "kernel) and assess the physics alone (default: physics plus the residual model where it "
+        "covers a pose, and its predicted std per pose in the report)",
     )
     s.add_argument("--poses", help="Poses CSV (commanded poses with joints)")
     s.add_argument("--measurements", help="Measurements CSV (tracker shots)")

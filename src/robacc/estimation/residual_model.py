@@ -82,7 +82,7 @@ _ACTIVE_KEEP = 1.5 * _ACTIVE
 #: A block whose active centres exceed this fraction of them uses them all (no gather/scatter).
 _DENSE = 0.6
 #: Largest block of the block-diagonal marginal likelihood of the hyperparameters.
-_NLL_BLOCK = 1000
+_NLL_BLOCK = 500
 #: Relative jitter on the centres' kernel matrix.
 _JITTER = 1e-6
 #: Bounds of the log hyperparameters (length in feature units, stds relative to the data's std).

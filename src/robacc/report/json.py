@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -229,6 +230,55 @@ def report_document(r: AssessmentResult) -> dict[str, Any]:
         "notes": list(r.notes),
     }
     doc |= _extras(r)
+    return doc
+
+
+def add_residual_columns(
+    doc: dict[str, Any],
+    points: Sequence[str],
+    std_m: Any,
+    covered: Any,
+    summary: Mapping[str, Any],
+) -> dict[str, Any]:
+    """Add what a residual model says per pose to a report document (in place; returned).
+
+    Every pose of ``doc["points"]`` named in ``points`` gets ``predicted_std_mm`` (the predicted
+    3-D standard deviation of the hybrid predictor's commanded position [mm]: the GP's where it
+    corrects, its prior where it falls back to the physics) and ``residual_covered``; the document
+    gets a ``residual_model`` section (``summary`` plus the covered fraction and the std range).
+
+    Parameters
+    ----------
+    doc : dict
+        :func:`report_document`'s output.
+    points : sequence of str, length n
+        Pose names.
+    std_m : array_like, shape (n,)
+        Predicted 3-D std per pose [m].
+    covered : array_like of bool, shape (n,)
+        Whether the residual model corrects at the pose.
+    summary : mapping
+        ``ResidualModel.summary()``.
+    """
+    std_mm = np.round(np.asarray(std_m, dtype=float) * 1e3, MM_DECIMALS)
+    cov = np.asarray(covered, dtype=bool)
+    at = {p: i for i, p in enumerate(points)}
+    seen = []
+    for d in doc.get("points") or []:
+        i = at.get(d["point"])
+        if i is not None:
+            d["predicted_std_mm"] = float(std_mm[i])
+            d["residual_covered"] = bool(cov[i])
+            seen.append(i)
+    idx = np.asarray(seen, dtype=int)
+    doc["residual_model"] = {
+        **dict(summary),
+        "per_pose": "predicted_std_mm: predicted 3-D std of the commanded position (the GP's "
+        "where residual_covered, else its prior: the physics alone)",
+        "covered_fraction": float(cov[idx].mean()) if idx.size else 0.0,
+        "predicted_std_mm_min": float(std_mm[idx].min()) if idx.size else None,
+        "predicted_std_mm_max": float(std_mm[idx].max()) if idx.size else None,
+    }
     return doc
 
 

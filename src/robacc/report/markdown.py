@@ -139,6 +139,10 @@ def _pose_table(pts: Sequence[Mapping[str, Any]], rot: bool) -> list[str]:
     if rot:
         head += " AP_a [deg] | AP_b [deg] | AP_c [deg] | RP_a [deg] | RP_b [deg] | RP_c [deg] |"
         rule += "---:|---:|---:|---:|---:|---:|"
+    std = any("predicted_std_mm" in p for p in pts)
+    if std:
+        head += " predicted std [mm] |"
+        rule += "---:|"
     lines = [head, rule]
     for p in pts:
         row = (
@@ -150,7 +154,35 @@ def _pose_table(pts: Sequence[Mapping[str, Any]], rot: bool) -> list[str]:
                 f" {fmt(p.get(k), '.4f', 'n/a')} |"
                 for k in ("AP_a_deg", "AP_b_deg", "AP_c_deg", "RP_a_deg", "RP_b_deg", "RP_c_deg")
             )
+        if std:
+            mark = "" if p.get("residual_covered") else " (physics)"
+            row += f" {fmt(p.get('predicted_std_mm'))}{mark} |"
         lines.append(row)
+    return lines
+
+
+def _residual(doc: Mapping[str, Any]) -> list[str]:
+    """The residual model of a hybrid predictor (``assess --calibration DIR`` with one)."""
+    rm = doc.get("residual_model")
+    if not rm:
+        return []
+    frac = rm.get("covered_fraction")
+    lo, hi = rm.get("predicted_std_mm_min"), rm.get("predicted_std_mm_max")
+    cv = rm.get("cv") or {}
+    lines = [
+        "",
+        "## Residual model",
+        "",
+        "The commanded positions are the calibrated physics plus a residual model's correction "
+        f"(Gaussian process over joints {', '.join(str(j) for j in rm.get('joints', []))}) where "
+        f"its coverage exceeds {fmt(rm.get('min_coverage'), 'g')} (chosen by cross-validation "
+        f"over {cv.get('over', 'groups')} of its {rm.get('n_train', '?')} training rows), the "
+        "physics alone elsewhere.",
+        "",
+        f"Covered poses: {fmt(None if frac is None else 100 * frac, '.0f')} %; predicted std of "
+        f"the commanded position {fmt(lo)}-{fmt(hi)} mm (3-D, per pose in the table; "
+        "'(physics)': not covered, the model's prior).",
+    ]
     return lines
 
 
@@ -351,6 +383,7 @@ def report_markdown(doc: Mapping[str, Any]) -> str:
         ]
         pts = [pts[i] for i in keep]
     lines += _pose_table(pts, rot)
+    lines += _residual(doc)
     lines += _distances(doc)
     lines += _parameters(doc)
     lines += _identifiability(doc)
