@@ -10,11 +10,18 @@ Gaussian process over the joint angles, and says per prediction how much it has 
   ``|dq|`` [rad] for small ``dq``;
 - kernel: anisotropic (ARD) squared exponential, one length scale per joint, a signal and a white
   noise standard deviation, per base axis by default; the hyperparameters maximise the marginal
-  likelihood of an exact GP on a random subset of the training rows (Rasmussen & Williams 2006,
-  eq. 5.8-5.9);
-- engine: the deterministic training conditional (DTC/projected process, Rasmussen & Williams
-  §8.3.3) on ``n_centres`` training rows as inducing points, so fit costs ``O(n m^2)`` and memory
-  ``O(m^2)``; its predictive variance returns to the prior far from the data (the subset of
+  likelihood (Rasmussen & Williams 2006, eq. 5.8-5.9) of ``n_likelihood`` random training rows,
+  cut into spatial blocks of at most 500 rows taken as independent (a block-diagonal composite
+  likelihood: the kernel is short, so nearly all the information lies in pairs of nearby rows);
+- engine: the deterministic training conditional (DTC/projected process, R&W §8.3.3) on
+  ``n_centres`` distinct training rows as inducing points, built from the Gram matrices
+  ``K_mn K_nm`` of spatial blocks of rows (centres whose kernel with every row of a block is
+  negligible are left out of that block's product), so fit costs at most ``O(n m^2)`` and memory
+  ``O(m^2)``; a cross-validation fold is left out by subtracting its own Gram matrix (one
+  ``m x m`` Cholesky per fold, no second pass over the rows). The
+  mean uses all ``m`` centres (``O(m)`` per prediction); the predictive variance is the DTC's on
+  the first ``n_variance_centres`` of them (``O(m_v^2)`` per prediction; with fewer inducing
+  points it is, if anything, larger). It returns to the prior far from the data (the subset of
   regressors' would fall to zero there);
 - coverage: ``1 - var_latent(q) / signal_var`` in [0, 1]: near 1 where the training data pin the
   residual down, 0 far from them. A prediction is *applied* only where the coverage exceeds
