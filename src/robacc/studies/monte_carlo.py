@@ -66,7 +66,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robacc.errors import EstimationError
-from robacc.estimation.lm import LMOptions, solve_batch
 from robacc.geometry.frames import matrix_from_rotvec, matrix_from_rpy, skew
 from robacc.geometry.registration import fit_rigid_transforms
 from robacc.io.model_file import load_deviations, load_model
@@ -79,6 +78,7 @@ from robacc.simulation.campaign import (
     PaperNoise,
     simulate_measurements,
 )
+from robacc.studies._batched import _JOINTS, _dh_positions, _solve_joint_batch
 from robacc.studies.statistics import (
     STREAM_BINS,
     Distribution,
@@ -117,19 +117,11 @@ POINT_SETS = (5, 9)
 JOINT_PARAMETERS = ("dtheta2", "dtheta3", "dtheta4", "dtheta5")
 """The offsets the ``joint`` method estimates (joints 2..5); dtheta1 and dtheta6 are gauges."""
 
-_JOINTS = (1, 2, 3, 4)  # 0-based joint indices of JOINT_PARAMETERS
 _N_STREAMS = 9
 _STREAM_SIGNS, _STREAM_MAGNITUDES, _STREAM_PLACEMENT = 0, 1, 2
 _STREAM_NOISE = {5: 3, 9: 6}  # first of three noise streams per point set
 
 ProgressCallback = Callable[[int, int], None]
-
-_OPTIMALITY_TOL = 1e-9
-"""Largest cosine between residual and Jacobian column at which the batched LM stops."""
-_RMS_FLOOR = 1e-12
-"""RMS residual [m] below which the batched LM stops (an exact fit, to rounding)."""
-_COST_ROUNDING = 1e-9
-"""Relative cost increase treated as rounding (a step within it counts as no increase)."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -307,42 +299,6 @@ def _spherical_components(r: FloatArray, theta: FloatArray, phi: FloatArray) -> 
     np.subtract(1.0, t2, out=x)
     np.multiply(x, rs, out=x)
     return np.moveaxis(out, 0, -1)
-
-
-def _dh_positions(rows: FloatArray, q: FloatArray, delta: FloatArray) -> FloatArray:
-    """TCP positions of a standard-DH chain, by component (3, n, m) [m], base frame.
-
-    Rows ``rows + delta[k]`` (n_rows, 4) for trial k, joints ``q`` (n, n_joints) shared by all
-    trials. The angle sums use ``cos(a + b) = cos a cos b - sin a sin b`` with a the row's
-    nominal angle at each configuration and b the trial's deviation, and the twists are per trial,
-    so the trig runs on (m, n_rows) and (n, n_rows) arrays, not on every configuration of every
-    trial (the same chain as :func:`robacc.kinematics.chain.tcp_position`, to rounding).
-    """
-    n, n_joints = q.shape
-    m = delta.shape[0]
-    theta0 = np.broadcast_to(rows[:, 0], (n, rows.shape[0])).copy()
-    theta0[:, :n_joints] += q
-    c0, s0 = np.cos(theta0).T[:, :, None], np.sin(theta0).T[:, :, None]  # (rows, n, 1)
-    cd, sd = np.cos(delta[:, :, 0]).T, np.sin(delta[:, :, 0]).T  # (rows, m)
-    alpha = rows[:, 3][:, None] + delta[:, :, 3].T
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    d = rows[:, 1][:, None] + delta[:, :, 1].T
-    a = rows[:, 2][:, None] + delta[:, :, 2].T
-    x = np.zeros((3, n, m))
-    y = np.zeros((3, n, m))
-    z = np.zeros((3, n, m))
-    x[0] = y[1] = z[2] = 1.0
-    p = np.zeros((3, n, m))
-    for i in range(rows.shape[0]):
-        ct = c0[i] * cd[i] - s0[i] * sd[i]  # (n, m)
-        st = s0[i] * cd[i] + c0[i] * sd[i]
-        p = p + d[i] * z
-        xn = ct * x + st * y
-        yr = ct * y - st * x
-        p = p + a[i] * xn
-        y, z = ca[i] * yr + sa[i] * z, ca[i] * z - sa[i] * yr
-        x = xn
-    return p
 
 
 def _actual_positions(scen: _Scenario, n: int, delta: FloatArray) -> FloatArray:
@@ -774,263 +730,7 @@ def _settings(scen: _Scenario, chunk_size: int, solver: str) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------------------
-# Vectorised estimation
-
-
-@dataclass(frozen=True, eq=False)
-class _OffsetChain:
-    """A standard-DH 6-joint chain at fixed nominal joints, with small offsets on joints 2..5.
-
-    What does not depend on the offsets is computed once per point set: frame 1 (joint 1 carries
-    no offset), the TCP in frame 5 (joint 6 and the tool), and the nominal angles' cosines and
-    sines of joints 2..5, so that a trial's angles ``theta0 + dtheta`` need only the trig of its
-    four offsets (``cos(a + b) = cos a cos b - sin a sin b``) rather than a full chain with a sine
-    and cosine per row and configuration.
-    """
-
-    R1: FloatArray  # (n, 3, 3) frame 1 in the base
-    o1: FloatArray  # (n, 3)
-    c0: FloatArray  # (n, 4) cos of the nominal angles of joints 2..5
-    s0: FloatArray  # (n, 4)
-    a: tuple[float, ...]
-    d: tuple[float, ...]
-    ca: tuple[float, ...]
-    sa: tuple[float, ...]
-    s5: FloatArray  # (n, 3) TCP in frame 5
-    p0: FloatArray  # (n, 3) TCP at zero offsets, base frame
-    A0: FloatArray  # (n, 3, 4) its joint columns
-
-    @classmethod
-    def of(cls, model: RobotModel, q: FloatArray) -> _OffsetChain | None:
-        """The chain of ``model`` at joints ``q`` (n, 6); None unless standard DH with 6 joints."""
-        if model.convention != "dh" or model.n_joints != 6 or model.rows.ndim != 2:
-            return None
-        from robacc.kinematics.chain import chain_columns
-
-        frames, _ = chain_columns(model.rows, q, "dh", keep=True)
-
-        def rot(i: int) -> FloatArray:
-            return np.stack([frames[i][0].T, frames[i][1].T, frames[i][2].T], axis=-1)
-
-        R5 = rot(4)
-        s5 = np.einsum("nji,nj->ni", R5, frames[-1][3].T - frames[4][3].T)
-        theta0 = model.rows[None, 1:5, 0] + q[:, 1:5]
-        rows = model.rows[1:5]
-        p0 = frames[-1][3].T.copy()
-        A0 = np.stack([np.cross(frames[i][2].T, p0 - frames[i][3].T) for i in range(4)], axis=-1)
-        return cls(
-            R1=rot(0),
-            o1=frames[0][3].T.copy(),
-            c0=np.cos(theta0),
-            s0=np.sin(theta0),
-            a=tuple(float(v) for v in rows[:, 2]),
-            d=tuple(float(v) for v in rows[:, 1]),
-            ca=tuple(math.cos(v) for v in rows[:, 3]),
-            sa=tuple(math.sin(v) for v in rows[:, 3]),
-            s5=s5,
-            p0=p0,
-            A0=A0,
-        )
-
-    def in_tracker(
-        self, R: FloatArray, t: FloatArray, th: FloatArray | None
-    ) -> tuple[FloatArray, ...]:
-        """TCP and joint columns in the tracker frame, ``T = [R, t]`` (m, 3, 3), (m, 3).
-
-        ``th=None``: zero offsets, the shared nominal chain rotated into each trial's frame.
-
-        The work arrays are (3, n, m): trials last, so that every elementwise operation runs
-        over the long trial axis (a per-trial factor broadcasts along the configurations).
-
-        Returns
-        -------
-        pred : ndarray, shape (3, n, m)
-            ``R p + t`` [m], by component.
-        A : ndarray, shape (3, 4, n, m)
-            ``R dp/d(dtheta_k)`` [m/rad] for joints 2..5.
-        """
-        if th is None:
-            pred0 = np.einsum("mij,nj->inm", R, self.p0) + t.T[:, None, :]
-            return pred0, np.einsum("mij,njk->iknm", R, self.A0)
-        x, y, z = (np.einsum("mij,nj->inm", R, self.R1[:, :, c]) for c in range(3))
-        o = np.einsum("mij,nj->inm", R, self.o1) + t.T[:, None, :]
-        cth, sth = np.cos(th).T, np.sin(th).T  # (4, m)
-        c0, s0 = self.c0.T[:, :, None], self.s0.T[:, :, None]  # (4, n, 1)
-        axes = []
-        for k in range(4):
-            axes.append((z, o))
-            ct = c0[k] * cth[k] - s0[k] * sth[k]  # (n, m)
-            st = s0[k] * cth[k] + c0[k] * sth[k]
-            # a zero length or twist of the model skips its terms (exactly: they add 0)
-            if self.d[k] != 0.0:
-                o = o + self.d[k] * z
-            xn = ct * x + st * y
-            yr = ct * y - st * x
-            if self.a[k] != 0.0:
-                o = o + self.a[k] * xn
-            if self.sa[k] == 0.0 and self.ca[k] == 1.0:
-                y = yr
-            elif abs(self.ca[k]) < 1e-15:
-                # a twist of +-90 deg: cos is 6e-17 from the rounding of pi/2; taken as 0 (a
-                # change far below the rounding of the sums it would enter)
-                y, z = (z, -yr) if self.sa[k] > 0.0 else (-z, yr)
-            else:
-                y, z = self.ca[k] * yr + self.sa[k] * z, self.ca[k] * z - self.sa[k] * yr
-            x = xn
-        s5 = self.s5.T[:, :, None]  # (3, n, 1)
-        pred = o + s5[0] * x + s5[1] * y + s5[2] * z
-        A = np.empty((3, 4, *pred.shape[1:]))
-        for k, (zk, ok) in enumerate(axes):
-            v = pred - ok
-            A[0, k] = zk[1] * v[2] - zk[2] * v[1]
-            A[1, k] = zk[2] * v[0] - zk[0] * v[2]
-            A[2, k] = zk[0] * v[1] - zk[1] * v[0]
-        return pred, A
-
-
-def _joint_model_fast(
-    chain: _OffsetChain,
-    R: FloatArray,
-    t: FloatArray,
-    th: FloatArray | None,
-    X_M: FloatArray,
-    c: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`_joint_model` (same residual, same Jacobian columns) on an :class:`_OffsetChain`."""
-    m, n = X_M.shape[:2]
-    pred_c, A = chain.in_tracker(R, t, th)
-    # the translation columns are the identity at every point: their blocks of J^T J and J^T r
-    # are sums, so only the 7 other columns go through the matrix product
-    Jc = np.empty((7, 3, n, m))  # (column 3..9, component, configuration, trial)
-    dx, dy, dz = (pred_c[i] - c[:, i] for i in range(3))
-    # -skew(d): rows (0, dz, -dy), (-dz, 0, dx), (dy, -dx, 0)
-    Jc[0, 0] = 0.0
-    Jc[1, 0], Jc[2, 0] = dz, -dy
-    Jc[0, 1], Jc[1, 1] = -dz, 0.0
-    Jc[2, 1] = dx
-    Jc[0, 2], Jc[1, 2] = dy, -dx
-    Jc[2, 2] = 0.0
-    Jc[3:] = np.moveaxis(A, 1, 0)
-    rc = pred_c - np.transpose(X_M, (2, 1, 0))  # (3, n, m)
-    r = np.transpose(rc, (2, 1, 0)).reshape(m, 3 * n)
-    J7 = np.ascontiguousarray(np.transpose(Jc, (3, 2, 1, 0))).reshape(m, 3 * n, 7)
-    J7t = np.swapaxes(J7, 1, 2)
-    H = np.empty((m, 10, 10))
-    H[:, :3, :3] = n * np.eye(3)
-    side = np.transpose(Jc.sum(axis=2), (2, 1, 0))  # (m, 3, 7)
-    H[:, :3, 3:] = side
-    H[:, 3:, :3] = np.swapaxes(side, 1, 2)
-    H[:, 3:, 3:] = J7t @ J7
-    g = np.empty((m, 10))
-    g[:, :3] = rc.sum(axis=1).T
-    g[:, 3:] = (J7t @ r[:, :, None])[:, :, 0]
-    return np.einsum("mi,mi->m", r, r), H, g
-
-
-def _joint_model(
-    model: RobotModel,
-    q: FloatArray,
-    R: FloatArray,
-    t: FloatArray,
-    th: FloatArray | None,
-    X_M: FloatArray,
-    c: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Costs (m,), normal matrices ``J^T J`` (m, 10, 10) and gradients ``J^T r`` (m, 10).
-
-    Residual ``r = R FK(q + dtheta) + t - X_M`` (m, 3n) in the tracker frame; the Jacobian columns
-    are the left perturbation ``[dv, dw]`` of ``T_tracker_base`` (``p -> Exp(dw)(p - c) + c + dv``,
-    a rotation about the centroid c (m, 3) of the measured points, so that dv and dw are not coupled
-    by the lever arm of a distant tracker) and dtheta2..5. ``th=None`` means zero offsets: the
-    kinematics of the shared nominal joints is then computed once for all trials.
-    """
-    m, n = X_M.shape[:2]
-    if th is None:
-        p1, Jq1 = tcp_and_joint_jacobian(model, q)
-        p = np.broadcast_to(p1, (m, n, 3))
-        Jq = np.broadcast_to(Jq1[:, :, _JOINTS], (m, n, 3, len(_JOINTS)))
-    else:
-        qq = np.broadcast_to(q, (m, *q.shape)).copy()
-        qq[:, :, _JOINTS] += th[:, None, :]
-        p2, Jq2 = tcp_and_joint_jacobian(model, qq.reshape(m * n, -1))
-        p = p2.reshape(m, n, 3)
-        Jq = Jq2.reshape(m, n, 3, -1)[..., _JOINTS]
-    pred = p @ np.swapaxes(R, 1, 2) + t[:, None, :]
-    r = (pred - X_M).reshape(m, 3 * n)
-    J = np.empty((m, n, 3, 10))
-    J[:, :, :, 0:3] = np.eye(3)
-    J[:, :, :, 3:6] = -skew(pred - c[:, None, :])
-    J[:, :, :, 6:10] = R[:, None] @ Jq
-    J2 = J.reshape(m, 3 * n, 10)
-    Jt = np.swapaxes(J2, 1, 2)
-    return np.einsum("mi,mi->m", r, r), Jt @ J2, (Jt @ r[:, :, None])[:, :, 0]
-
-
-def _solve_joint_batch(
-    model: RobotModel, q: FloatArray, X_M: FloatArray, T0: FloatArray, max_iter: int
-) -> tuple[FloatArray, FloatArray, BoolArray, IntArray]:
-    """Batched Levenberg-Marquardt for the joint model of every trial at once.
-
-    Per trial its own damping λ on the Jacobi-scaled normal equations ``(H_s + λ I) s = -g_s``,
-    solved for all active trials with one stacked ``np.linalg.solve``. A step is kept when the cost
-    does not increase beyond its rounding. A trial converges when the largest cosine between its
-    residual vector and a Jacobian column falls below ``_OPTIMALITY_TOL`` (first-order optimality,
-    scale-free), when its RMS residual falls below ``_RMS_FLOOR`` (an exact fit), or when λ exceeds
-    1e6 (no step decreases the cost any more: a minimum to rounding). ``max_iter`` counts accepted
-    steps; a trial still running then has failed.
-
-    Returns
-    -------
-    T_tracker_base (m, 4, 4), offsets (m, 4) [rad], success (m,), iterations (m,)
-    """
-    m = X_M.shape[0]
-    n_res = 3 * X_M.shape[1]
-    c_all = X_M.mean(axis=1)
-    first = [True]
-    chain = _OffsetChain.of(model, q)
-
-    def evaluate(
-        state: tuple[FloatArray, ...], act: NDArray[np.intp]
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        R, t, th = state
-        # at the start every trial has zero offsets: the shared nominal kinematics, once
-        th_eval = None if first[0] else th
-        first[0] = False
-        if chain is not None:
-            return _joint_model_fast(chain, R, t, th_eval, X_M[act], c_all[act])
-        return _joint_model(model, q, R, t, th_eval, X_M[act], c_all[act])
-
-    def retract(
-        state: tuple[FloatArray, ...], step: FloatArray, act: NDArray[np.intp]
-    ) -> tuple[FloatArray, ...]:
-        R, t, th = state
-        E = matrix_from_rotvec(step[:, 3:6])
-        c = c_all[act]
-        tn = (E @ (t - c)[:, :, None])[:, :, 0] + c + step[:, 0:3]
-        return E @ R, tn, th + step[:, 6:10]
-
-    options = _BATCH_LM.with_(max_iter=max_iter, cost_floor=n_res * _RMS_FLOOR**2)
-    state0 = (T0[:, :3, :3].copy(), T0[:, :3, 3].copy(), np.zeros((m, len(_JOINTS))))
-    out = solve_batch(evaluate, retract, state0, options)
-    R, t, th = out.state
-    T = np.zeros((m, 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = t
-    T[:, 3, 3] = 1.0
-    return T, th, out.success, out.iterations
-
-
-_BATCH_LM = LMOptions(
-    lam0=1e-6,
-    lam_min=1e-12,
-    lam_max=1e6,
-    damping="identity",
-    scaling="jacobi",
-    gtol=_OPTIMALITY_TOL,
-    cost_rounding=_COST_ROUNDING,
-)
-"""The batched solver's constants: per-trial damping on Jacobi-scaled normal equations; a step
-may raise the cost by its rounding; first-order optimality decides convergence."""
+# Simulation and output of a chunk
 
 
 def _invert_rigid(T: FloatArray) -> FloatArray:
