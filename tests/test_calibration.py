@@ -700,3 +700,29 @@ def test_closed_loop_recovers_parallel_axis_beta(ur10):
     assert min(s["rms_mm"] for s in plain.train.values()) > 0.01
     assert res.predictor.beta == res.beta  # the hand-off carries it (tests/test_parallel_axes.py)
     assert plain.beta is None and plain.predictor.beta is None
+
+
+def test_a_probe_on_the_flange_axis_fixes_dtheta6(ur10, tmp_path):
+    """A probe exactly on the flange axis: dtheta6 moves nothing (its column is rounding). It is
+    fixed as having no effect, the tool row keeps the nominal angle, and the files read back
+    (before, dtheta6 ran away to about 1e9 rad and model.toml was refused)."""
+    from robacc.io.calibration_file import load_calibration
+
+    rng = np.random.default_rng(31)
+    rows = ur10.rows.copy()
+    rows[:6] += DELTA
+    rows[-1] = tool_row_from_offset((0.0, 0.0, 0.109))
+    train = [
+        _synthetic_series(ur10, rows, _placement(0.3, (2.0, 0.5, -0.4)), 150, rng, "S1"),
+        _synthetic_series(ur10, rows, _placement(1.0, (1.0, 1.0, 0.0)), 150, rng, "S2"),
+    ]
+    res = calibrate(ur10, train, probe0=(0.0, 0.0, 0.109))
+    assert "dtheta6" in res.dropped
+    assert max(s["rms_mm"] for s in res.train.values()) < 1e-6
+    assert res.model.tool[0] == ur10.tool[0] and res.model.tool[2] == 0.0
+    assert np.all(np.abs(res.model.dh[:, [0, 3]]) < 2 * np.pi)  # no angle ran away
+    write_calibration(res, {}, tmp_path / "cal")
+    q = rng.uniform(-2, 2, size=(10, 6))
+    np.testing.assert_allclose(
+        load_calibration(tmp_path / "cal").predict_base(q), res.predict_base(q), atol=1e-12
+    )

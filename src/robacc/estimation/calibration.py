@@ -147,6 +147,11 @@ def _wrap_near(angle: float, reference: float) -> float:
     return reference + math.remainder(angle - reference, 2.0 * math.pi)
 
 
+ON_AXIS_M = 1e-12
+"""A probe this close to the flange's z axis [m] (DH; MDH: its x axis) has no lateral offset:
+rounding, not a direction for the tool row's angle."""
+
+
 def tool_row_from_offset(
     offset: ArrayLike, *, reference: ArrayLike | None = None, convention: str = "dh"
 ) -> FloatArray:
@@ -163,8 +168,8 @@ def tool_row_from_offset(
       ``a = x``, ``theta`` is the reference's; of ``(alpha, d)`` and ``(alpha + pi, -d)`` the one
       nearer the reference's ``alpha``.
 
-    With no lateral offset (``hypot(x, y) = 0``, DH; ``hypot(y, z) = 0``, MDH) the angle is the
-    reference's.
+    With no lateral offset (``hypot(x, y)``, DH, or ``hypot(y, z)``, MDH, at most
+    :data:`ON_AXIS_M`: a picometre, rounding) the angle is the reference's.
 
     Parameters
     ----------
@@ -178,7 +183,7 @@ def tool_row_from_offset(
     ref = np.zeros(4) if reference is None else np.asarray(reference, dtype=float).reshape(4)
     if convention == "dh":
         r = math.hypot(x, y)
-        if r == 0.0:
+        if r <= ON_AXIS_M:
             return np.array([ref[0], z, 0.0, ref[3]])
         th = _wrap_near(math.atan2(y, x), ref[0])
         th_m = _wrap_near(math.atan2(-y, -x), ref[0])
@@ -188,7 +193,7 @@ def tool_row_from_offset(
     if convention != "mdh":
         raise EstimationError(f"Expected convention 'dh' or 'mdh', got {convention!r}")
     r = math.hypot(y, z)
-    if r == 0.0:
+    if r <= ON_AXIS_M:
         return np.array([ref[0], 0.0, x, ref[3]])
     al = _wrap_near(math.atan2(-y, z), ref[3])
     al_m = _wrap_near(math.atan2(y, -z), ref[3])
@@ -346,9 +351,17 @@ class _Rank:
     condition_number: float
 
 
+ZERO_COLUMN_TOL = 1e-10
+"""Relative column norm (against the largest) at or below which a parameter has no effect and is
+fixed first: a column of rounding, e.g. ``dtheta6`` with the probe exactly on the flange axis,
+would otherwise be scaled up to a unit column of noise that the rank test cannot see as
+redundant, and the parameter would run away (1e8 rad; the model file then refuses it)."""
+
+
 def _drop_redundant(F: FloatArray, names: list[str], protected: set[int]) -> _Rank:
     """Rank test on column-scaled ``F`` (the Jacobian or any matrix with its ``J^T J``, e.g. the
     R factor of :func:`robacc.estimation.calibration_problem.normal_equations`)."""
+    norms = np.linalg.norm(F, axis=0)
     gauge = gauge_fix(
         F,
         names=names,
@@ -356,6 +369,7 @@ def _drop_redundant(F: FloatArray, names: list[str], protected: set[int]) -> _Ra
         preference=DROP_PREFERENCE,
         exact_tol=REDUNDANT_TOL,
         tie=0.5,
+        zero_tol=ZERO_COLUMN_TOL * float(norms.max()) if norms.size else 0.0,
     )
     return _Rank(
         free=list(gauge.free),
