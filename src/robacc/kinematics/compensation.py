@@ -238,13 +238,13 @@ def pose_and_jacobian(
     T : ndarray, shape (n, 4, 4)
     J : ndarray, shape (n, 6, n_joints)
     """
-    from robacc.kinematics.chain import chain_columns
+    from robacc.kinematics.predictor import chain_with_beta
 
     model = predictor.model
     nj = model.n_joints
     n = q.shape[0]
     q_eff, R = _deflection_and_tilt(predictor, q)
-    frames, _ = chain_columns(model.rows, q_eff, model.convention, keep=True)
+    frames = chain_with_beta(model.rows, q_eff, model.convention, predictor.beta, keep=True)
     x, y, z, p = frames[-1]
     T_probe = np.zeros((n, 4, 4))
     T_probe[:, :3, 0], T_probe[:, :3, 1], T_probe[:, :3, 2], T_probe[:, :3, 3] = x.T, y.T, z.T, p.T
