@@ -9,12 +9,13 @@ Rows (each size runs in a fresh interpreter, so that its peak resident memory is
 - ``read``: :func:`robacc.io.read_measurements` of a Measurements CSV of n shots (``point, cycle,
   x_mm, y_mm, z_mm``, 30 cycles per point), written first and not timed; peak memory beside the
   file's size.
-- ``assess``: ``benchmarks/scale_assess.py`` (assess, method ``joint``, plus report.json/md/html) at
-  n poses x 3 cycles.
+- ``assess`` / ``assess-full``: the whole ``robacc assess`` command, method ``joint`` / ``full``
+  (reading both CSVs, screening and gates, the fit, report.json/md/html written) at n poses x 3
+  cycles (``benchmarks/scale_assess.py``); the reading share in the note.
 - ``calibrate``: ``benchmarks/scale_calibrate.py`` (calibrate + validate) at n joint/measurement
   pairs.
 - ``study``: :func:`robacc.studies.monte_carlo.run_study` (joint method, P1-P5 and P1-P9) at n
-  trials.
+  trials on every core (``benchmarks/scale_study.py``; CPU time includes the workers').
 
 A size that takes longer than ``--max-seconds`` is stopped and shown as such (the larger sizes of
 that row are then skipped). The machine may be shared: the load average at the start of each size
@@ -40,10 +41,17 @@ HERE = Path(__file__).resolve().parent
 SIZES = {
     "read": (10**4, 10**5, 10**6),
     "assess": (10**3, 10**4, 10**5, 10**6),
+    "assess-full": (10**3, 10**4, 10**5, 10**6),
     "calibrate": (10**3, 10**4, 10**5, 10**6),
     "study": (10**4, 10**5, 10**6),
 }
-UNITS = {"read": "shots", "assess": "poses", "calibrate": "pairs", "study": "trials"}
+UNITS = {
+    "read": "shots",
+    "assess": "poses",
+    "assess-full": "poses",
+    "calibrate": "pairs",
+    "study": "trials",
+}
 BEGIN = "<!-- scaling rows: benchmarks/scaling.py -->"
 END = "<!-- end of scaling rows -->"
 
@@ -110,12 +118,19 @@ def measure_read(n: int) -> dict[str, Any]:
     return r
 
 
-def measure_assess(n: int) -> dict[str, Any]:
+def measure_assess(n: int, method: str = "joint") -> dict[str, Any]:
+    """The whole ``robacc assess`` command (read, screen, fit, report.json/md/html) at n poses x 3
+    cycles, in a fresh process (``scale_assess.scale_cli``); the reading share beside it."""
     sys.path.insert(0, str(HERE))
-    from scale_assess import scale_assess
+    from scale_assess import scale_cli
 
-    r = scale_assess(n, method="joint", html=True)
-    return {"s": r["total_s"], "cpu_s": r["cpu_s"], "peak_mb": r["peak_mb"], "detail": r}
+    with tempfile.TemporaryDirectory() as d:
+        r = scale_cli(n, method=method, html=True, folder=Path(d))
+    return {"s": r["wall_s"], "cpu_s": r["cpu_s"], "peak_mb": r["peak_mb"], "detail": r}
+
+
+def measure_assess_full(n: int) -> dict[str, Any]:
+    return measure_assess(n, method="full")
 
 
 def measure_calibrate(n: int) -> dict[str, Any]:
@@ -127,23 +142,19 @@ def measure_calibrate(n: int) -> dict[str, Any]:
 
 
 def measure_study(n: int) -> dict[str, Any]:
-    import numpy as np
+    """``run_study`` (joint method, P1-P5 and P1-P9) on every core (``scale_study._one``): CPU time
+    of the main process and its workers."""
+    sys.path.insert(0, str(HERE))
+    from scale_study import _one
 
-    from robacc.studies.monte_carlo import run_study
-
-    c0 = time.process_time()
-    t0 = time.perf_counter()
-    run_study(n_trials=n, rng=np.random.default_rng(0), methods=("joint",))
-    return {
-        "s": time.perf_counter() - t0,
-        "cpu_s": time.process_time() - c0,
-        "peak_mb": _peak_mb(),
-    }
+    r = _one(n, (5, 9), None)
+    return {"s": r["s"], "cpu_s": r["cpu_s"], "peak_mb": r["peak_mb"], "detail": r}
 
 
 MEASURE = {
     "read": measure_read,
     "assess": measure_assess,
+    "assess-full": measure_assess_full,
     "calibrate": measure_calibrate,
     "study": measure_study,
 }
@@ -210,6 +221,10 @@ def table(results: dict[str, list[dict[str, Any]]]) -> list[str]:
             note = ""
             if row == "read":
                 note = f"{r['file_mb']} MB file, memory {r['memory_over_file']}x the file"
+            elif row.startswith("assess"):
+                note = f"reading the CSVs {r['detail']['read_cpu_s']:.2f} s CPU"
+            elif row == "study":
+                note = f"{r['detail']['mode']} statistics"
             lines.append(
                 f"| {row} | {size} | {r['s']:.2f} s | {r['cpu_s']:.2f} s | "
                 f"{r['peak_mb']:.0f} MB | {r['load']:.1f} | {note} |"
