@@ -245,24 +245,28 @@ def test_plain_numbers_agree_bit_for_bit(rows, crlf, names):
 
 
 def test_byte_parser_equals_float_on_many_numbers() -> None:
-    """2 * 10^5 random plain numbers, 1 to 14 digits, every position of the point, in one table:
-    each value is Python's ``float`` of its cell, bit for bit (the rounding of the division
-    included), and beyond 2**53 the exact fallback is taken."""
+    """2 * 10^5 random plain numbers, 1 to 18 digits, every position of the point, and reprs of
+    doubles (17 digits), in one table: each value is Python's ``float`` of its cell, bit for bit
+    (beyond 2**53 the extended-precision division, and ``float`` at its midpoints)."""
     from robacc.io.csvtable import _fast_block
 
     rng = np.random.default_rng(7)
     n = 200_000
-    digits = rng.integers(1, 15, n)  # with a sign and a point: at most 16 bytes
+    digits = rng.integers(1, 19, n)  # with a sign and a point: at most 20 bytes
     cells = []
-    values = (rng.random(n) * 10.0**digits).astype(np.int64)
+    values = (rng.random(n) * 10.0**digits).astype(np.uint64)
     cuts = (rng.random(n) * (digits + 1)).astype(np.int64)
     rows = zip(digits.tolist(), values.tolist(), cuts.tolist(), strict=True)
     for k, (nd, v, cut) in enumerate(rows):
-        body = f"{v:0{nd}d}"  # leading zeros kept
+        body = f"{v:0{nd}d}"[-nd:]  # leading zeros kept
         text = body if cut in (0, nd) else body[:cut] + "." + body[cut:]
         cells.append(("-" if k % 3 == 0 else "") + text)
     cells += ["9007199254740993", "9999999999999999", "-123456789012345", "1234567890.12345"]
     cells += ["-0", "0.0", "-0.0000000000001", "0007", "9007199254740992"]
+    # 17 significant digits (repr of doubles), and decimal halfway cases near 2**53 .. 10**19
+    cells += [c for c in map(repr, rng.normal(0.0, 300.0, 20_000).tolist()) if "e" not in c]
+    cells += ["9007199254740993.5", "-9007199254740993", "1844674407370955161", "0.3"]
+    cells += [f"{(1 << 53) + 2 * k + 1}.5" for k in range(50)]
     data = ("a,b\n" + "".join(f"{c},1\n" for c in cells)).encode()
     got = _fast_block(data[4:], 2, 2, ord(","))
     assert got is not None and got[3] is not None
@@ -292,11 +296,12 @@ def test_byte_parser_equals_float_on_many_numbers() -> None:
         "-",
         ".",
         "1,5",
-        "12345678901234567",
+        "12345678901234567890",
+        "-1234567890.1234567890",
     ],
 )
 def test_byte_parser_declines_what_it_does_not_parse(cell: str) -> None:
-    """Anything but a plain ``-?digits[.digits]`` of at most 16 bytes is left to the text path."""
+    """Anything but a plain ``-?digits[.digits]`` of at most 19 digits is left to the text path."""
     from robacc.io.csvtable import _fast_block, _vector_numbers
 
     data = f"{cell};1\n2;1\n".encode()

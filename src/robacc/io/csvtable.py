@@ -607,6 +607,7 @@ def _read_table_fast(
     None sends the file to :func:`_read_table_cells`, which finds and words the error; so this
     function only has to be sure that what it accepts, the cell-by-cell reader accepts identically.
     """
+    lines = data.count(b"\n") + 1
     return _read_blocks(
         _bytes_blocks(data),
         source,
@@ -614,7 +615,7 @@ def _read_table_fast(
         decimal_comma=decimal_comma,
         text=text,
         raw=data,
-        capacity=data.count(b"\n") + 1,
+        capacity=lines,
     )
 
 
@@ -874,41 +875,43 @@ class _Cells:
             self._flat = flat
         return self._flat[j :: self.starts.shape[1]]
 
-    def words(self, j: int, *, right: bool) -> tuple[NDArray[np.uint64], IntArray] | None:
-        """Column ``j`` as 16 bytes a cell in two little-endian words, shape (2, rows), and the
-        cell lengths.
+    def words(
+        self, j: int, *, right: bool, n_words: int = 2
+    ) -> tuple[NDArray[np.uint64], IntArray] | None:
+        """Column ``j`` as ``8 * n_words`` bytes a cell in little-endian words, shape
+        ``(n_words, rows)``, and the cell lengths.
 
         ``right``: each cell right-aligned, padded on the left with ``'0'``; else left-aligned,
         padded on the right with NUL. Byte ``k`` of a cell's window is byte ``k % 8`` of word
-        ``k // 8``. Two unaligned 8-byte loads per cell, no Python object per cell. None if a
-        cell is empty or longer than 16 bytes.
+        ``k // 8``. Unaligned 8-byte loads, no Python object per cell. None if a cell is empty or
+        longer than the window.
         """
+        width = 8 * n_words
         s, e = self.starts[:, j], self.ends[:, j]
         length = e - s
-        if not len(length) or int(length.min()) == 0 or int(length.max()) > 16:
+        if not len(length) or int(length.min()) == 0 or int(length.max()) > width:
             return None
         if self._words is None:
-            padded = bytes(16) + self.block + bytes(16)  # block byte x is padded byte x + 16
+            padded = bytes(24) + self.block + bytes(24)  # block byte x is padded byte x + 24
             self._words = np.ndarray((len(padded) - 7,), dtype="<u8", buffer=padded, strides=(1,))
-        at = e if right else s + 16
-        out = np.empty((2, len(s)), dtype=np.uint64)
-        out[0] = self._words[at]  # indexing, not np.take (which copies a strided source)
-        out[1] = self._words[at + 8]
-        if right:  # the 16 - length bytes before the cell: '0'
-            pad = 16 - length
-            for k, count in ((0, np.minimum(pad, 8)), (1, np.maximum(pad - 8, 0))):
-                low = _low_bytes(count)
+        at = e + 24 - width if right else s + 24
+        out = np.empty((n_words, len(s)), dtype=np.uint64)
+        for k in range(n_words):
+            out[k] = self._words[
+                at + 8 * k
+            ]  # indexing, not np.take (which copies a strided source)
+            if right:  # the width - length bytes before the cell: '0'
+                low = _low_bytes(np.minimum(np.maximum(width - length - 8 * k, 0), 8))
                 out[k] &= ~low
                 out[k] |= _ZERO_DIGITS & low
-        else:  # the bytes after the cell: NUL
-            out[0] &= _low_bytes(np.minimum(length, 8))
-            out[1] &= _low_bytes(np.maximum(length - 8, 0))
+            else:  # the bytes after the cell: NUL
+                out[k] &= _low_bytes(np.minimum(np.maximum(length - 8 * k, 0), 8))
         return out, length
 
 
 _ALL_BYTES = np.uint64(0xFFFFFFFFFFFFFFFF)
 _ZERO_DIGITS = np.uint64(0x3030303030303030)
-_POW10 = np.array([10.0**k for k in range(17)])  # exact doubles
+_POW10 = np.array([10.0**k for k in range(23)])  # exact doubles
 _EXACT_MANTISSA = np.uint64(1 << 53)
 
 
@@ -920,52 +923,84 @@ def _low_bytes(count: IntArray) -> NDArray[np.uint64]:
 
 
 def _count_bytes(mask: NDArray[np.bool_]) -> NDArray[np.uint8]:
-    """Number of True bytes of each cell, from a (2, rows * 8) boolean matrix of windows."""
+    """Number of True bytes of each cell, from a (n_words, rows * 8) boolean matrix of windows."""
     counts = np.bitwise_count(mask.view(np.uint64))
-    result: NDArray[np.uint8] = counts[0] + counts[1]
+    result: NDArray[np.uint8] = counts.sum(axis=0, dtype=np.uint8)
     return result
 
 
 def _byte_at(words: NDArray[np.uint64], at: IntArray) -> NDArray[np.uint64]:
-    """Byte ``at`` (0 to 15) of each cell's window (shape (2, rows))."""
-    word = np.where(at >= 8, words[1], words[0])
+    """Byte ``at`` of each cell's window (shape (n_words, rows))."""
+    word = np.take_along_axis(words, (at >> 3)[None, :], axis=0)[0]
     result: NDArray[np.uint64] = (word >> ((at & 7) * 8).astype(np.uint64)) & np.uint64(0xFF)
     return result
 
 
 def _single_byte_at(words: NDArray[np.uint64]) -> IntArray:
-    """Position (0 to 15) of the one byte 0x01 in each window; 16 where there is none."""
-    low = np.bitwise_count(words[0] - np.uint64(1))  # a byte at k is bit 8k: k * 8 ones below
-    high = np.bitwise_count(words[1] - np.uint64(1))
-    at: IntArray = np.where(words[0] != 0, low >> 3, 8 + (high >> 3)).astype(np.int64)
+    """Position of the one byte 0x01 in each window (0 where there is none)."""
+    at = np.zeros(words.shape[1], dtype=np.int64)
+    for k in range(words.shape[0]):  # a byte at b is bit 8b: 8b ones below it
+        w = words[k]
+        at += np.where(w != 0, 8 * k + (np.bitwise_count(w - np.uint64(1)) >> 3), 0)
     return at
 
 
-def _sixteen_digits(w: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """The number written by the 16 digit values (0-9) of each window, first byte most
-    significant (the SWAR reduction of simdjson, per 8-byte word: 3 multiplications)."""
+def _digits_value(w: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """The number written by the digit values (0-9) of each window, shape (n_words, rows), first
+    byte most significant (the SWAR reduction of simdjson, per 8-byte word: 3 multiplications)."""
     w = w * np.uint64(10) + (w >> np.uint64(8))
     m = np.uint64(0x000000FF000000FF)
     hi = (w & m) * np.uint64(100 + (1000000 << 32))
     lo = ((w >> np.uint64(16)) & m) * np.uint64(1 + (10000 << 32))
     eight = (hi + lo) >> np.uint64(32)
-    result: NDArray[np.uint64] = eight[0] * np.uint64(10**8) + eight[1]
+    result = eight[0]
+    for k in range(1, len(eight)):
+        result = result * np.uint64(10**8) + eight[k]
     return result
+
+
+_LONG_EXACT = np.finfo(np.longdouble).nmant >= 63  # x87 extended or quad: 64-bit integers exact
+_LPOW10 = np.array([10**k for k in range(24)], dtype=np.longdouble)  # exact up to 10**27
+
+
+def _long_division(
+    mantissa: NDArray[np.uint64], frac: IntArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``mantissa / 10**frac`` rounded to a double, for mantissas beyond 2**53, and where that
+    rounding cannot be trusted (then ``float`` decides).
+
+    In extended precision the mantissa and the power are exact and the quotient is rounded once
+    (to 64 bits); rounding that to 53 bits gives the correctly rounded double unless the quotient
+    sits exactly on a midpoint between two doubles (a double rounding), which is flagged.
+    """
+    if not _LONG_EXACT:
+        return np.zeros(len(mantissa)), np.ones(len(mantissa), dtype=bool)
+    q = mantissa.astype(np.longdouble) / _LPOW10[frac]
+    out = q.astype(np.float64)
+    off = np.abs(q - out.astype(np.longdouble)) / np.spacing(out).astype(np.longdouble)
+    return out, (off == 0.5) | (off == 0.25)
 
 
 def _vector_numbers(cells: _Cells, j: int, decimal_comma: bool) -> tuple[FloatArray, bool] | None:
     """Column ``j`` as floats, parsed from the bytes without a Python object per cell.
 
-    None unless every cell is a plain ``-?digits[.digits]`` of at most 16 bytes (the caller then
-    decides from the text). Each value equals Python's ``float`` of the cell bit for bit: the
-    digits ``M`` (exact in a double when ``M <= 2**53``) divided by ``10**f`` (exact for
-    ``f <= 22``) is one correctly rounded division (Clinger's fast path, the one ``strtod``
-    takes); a cell with a larger ``M`` goes through ``float``.
+    None unless every cell is a plain ``-?digits[.digits]`` of at most 20 bytes and 19 digits
+    (the caller then decides from the text). Each value equals Python's ``float`` of the cell bit
+    for bit: the digits ``M`` (exact in a double when ``M <= 2**53``) divided by ``10**f`` (exact
+    for ``f <= 22``) is one correctly rounded division (Clinger's fast path, the one ``strtod``
+    takes); a larger ``M`` is divided in extended precision (see :func:`_long_division`), and
+    what that cannot settle goes through ``float``.
     """
-    got = cells.words(j, right=True)
+    s, e = cells.starts[:, j], cells.ends[:, j]
+    longest = int((e - s).max()) if len(s) else 0
+    n_words = 2 if longest <= 16 else 3
+    if longest > 20:
+        return None
+    got = cells.words(j, right=True, n_words=n_words)
     if got is None:
         return None
     words, length = got
+    width = 8 * n_words
     d = words.view(np.uint8) - np.uint8(48)  # digits 0-9; '.' 254, ',' 252, '-' 253
     nondigit = d > 9
     dot = d == 254
@@ -973,31 +1008,36 @@ def _vector_numbers(cells: _Cells, j: int, decimal_comma: bool) -> tuple[FloatAr
         dot |= d == 252
     n_nd = _count_bytes(nondigit)
     n_dot = _count_bytes(dot)
-    first_at = 16 - length  # the cell's first byte in its window
+    first_at = width - length  # the cell's first byte in its window
     minus = _byte_at(words, first_at) == 45
     has_dot = n_dot == 1
     dot_at = _single_byte_at(dot.view(np.uint64))
-    frac = np.where(has_dot, 15 - dot_at, 0)
+    frac = np.where(has_dot, width - 1 - dot_at, 0)
     whole = np.where(has_dot, dot_at - first_at, length) - minus
     ok = (n_dot <= 1) & (n_nd == n_dot + minus) & (whole >= 1) & (~has_dot | (frac >= 1))
-    if not ok.all():
+    if not ok.all() or int((whole + frac).max()) > 19:
         return None
     d &= nondigit.view(np.uint8) - np.uint8(1)  # non-digits (the sign, the dot) to 0
     digits = d.view(np.uint64)
     if has_dot.any():  # close the dot's gap: the integer part one byte up
         cut = np.where(has_dot, dot_at, -1)  # no dot: everything is "after" it
-        below = np.stack((_low_bytes(np.clip(cut, 0, 8)), _low_bytes(np.clip(cut - 8, 0, 8))))
-        upto = np.stack((_low_bytes(np.clip(cut + 1, 0, 8)), _low_bytes(np.clip(cut - 7, 0, 8))))
-        whole_part = digits & below
-        digits = digits & ~upto
-        digits[0] |= whole_part[0] << np.uint64(8)
-        digits[1] |= (whole_part[1] << np.uint64(8)) | (whole_part[0] >> np.uint64(56))
-    mantissa = _sixteen_digits(digits)
+        shifted = np.empty_like(digits)
+        carry = np.zeros(len(cut), dtype=np.uint64)
+        for k in range(n_words):
+            below = digits[k] & _low_bytes(np.minimum(np.maximum(cut - 8 * k, 0), 8))
+            upto = _low_bytes(np.minimum(np.maximum(cut + 1 - 8 * k, 0), 8))
+            shifted[k] = (digits[k] & ~upto) | (below << np.uint64(8)) | carry
+            carry = below >> np.uint64(56)
+        digits = shifted
+    mantissa = _digits_value(digits)
     out = mantissa.astype(np.float64) / _POW10[frac]
+    big = np.flatnonzero(mantissa > _EXACT_MANTISSA)
+    if big.size:
+        out[big], unsure = _long_division(mantissa[big], frac[big])
+        for i in big[unsure].tolist():
+            text = cells.block[int(s[i]) : int(e[i])]
+            out[i] = abs(float(text.replace(b",", b".", 1) if decimal_comma else text))
     np.negative(out, out=out, where=minus)
-    for i in np.flatnonzero(mantissa > _EXACT_MANTISSA).tolist():
-        text = cells.texts(j)[i].strip()
-        out[i] = float(text.replace(",", ".", 1) if decimal_comma else text)
     return out, not has_dot.any()
 
 
