@@ -370,9 +370,13 @@ def _jacobian(
     sl: slice,
     frames: list[Frame],
     columns: Sequence[int],
+    buffer: FloatArray | None = None,
 ) -> FloatArray:
     """Jacobian of the *base-frame* residuals ``R^T r`` of a chunk w.r.t. the parameters
     ``columns`` (global indices, all moving series ``s``): ``(len(columns), n_rows, n)``.
+
+    ``buffer``: a flat array of at least that size, reused from chunk to chunk (a fresh one of
+    some MB a chunk costs page faults); the Jacobian is then a view of it.
 
     Sign: that of the modelled value (``d pred / d x``), the Gauss-Newton convention for
     ``r = measured - modelled``. Rotating the residuals into the base frame keeps the norm and
@@ -385,7 +389,12 @@ def _jacobian(
     d = problem.series[s]
     p = frames[-1][3]
     start = _start_axes(problem, state, s, sl)
-    J = np.zeros((len(columns), problem.n_rows, n))
+    shape = (len(columns), problem.n_rows, n)
+    if buffer is None:
+        J = np.zeros(shape)
+    else:
+        J = buffer[: shape[0] * shape[1] * n].reshape(shape)
+        J.fill(0.0)
     angular = problem.n_rows == 6
     dh0, probe0, terms0, tilt0, rot0, beta0 = (
         lay.dh.start,
@@ -607,11 +616,12 @@ def normal_equations(
         mine = [int(c) for c in lay.local(s) if int(c) in pos]
         idx = np.array([pos[c] for c in mine], dtype=np.intp)
         R_s: FloatArray | None = None
+        buffer = np.empty(len(mine) * problem.n_rows * problem.chunk_rows)
         for sl in problem.chunks(s):
             frames = _frames(problem, state, s, sl, keep=True)
             r = _residual(problem, state, s, sl, frames)
             total += float(np.einsum("ij,ij->", r, r))
-            J2 = _jacobian(problem, state, s, sl, frames, mine).reshape(len(mine), -1)
+            J2 = _jacobian(problem, state, s, sl, frames, mine, buffer).reshape(len(mine), -1)
             rb = _to_base(r, state.bases[s][:3, :3]).reshape(-1)
             if factor:  # the Gram matrix then comes from the factor: R^T R = J^T J
                 R_c = r_factor(J2)

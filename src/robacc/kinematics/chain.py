@@ -57,6 +57,10 @@ def chain_columns(
     z[2] = 1.0
     frames = []
     n_rows = rows.shape[-2]
+    # the same products and sums as written out in the comments, in the same order (bit for bit),
+    # into fresh outputs and one scratch array: no other temporaries (time: memory traffic)
+    tmp = np.empty((3, n_batch))
+    mul, add = np.multiply, np.add
     for i in range(n_rows):
         r = rows[:, i, :].T if per_sample else rows[i]
         th = r[0] + q[:, i] if i < n_joints else np.broadcast_to(r[0], (n_batch,))
@@ -65,23 +69,30 @@ def chain_columns(
         ca, sa = np.cos(al), np.sin(al)
         if convention == "dh":
             # Rz(theta) Tz(d) Tx(a) Rx(alpha)
-            p = p + d * z
-            xn = ct * x + st * y
-            yr = -st * x + ct * y
-            p = p + a * xn
-            yn = ca * yr + sa * z
-            zn = -sa * yr + ca * z
-            x, y, z = xn, yn, zn
+            pn = add(p, mul(d, z, out=tmp))  # p + d z
+            xn = mul(ct, x)
+            add(xn, mul(st, y, out=tmp), out=xn)  # ct x + st y
+            yr = mul(ct, y)
+            np.subtract(yr, mul(st, x, out=tmp), out=yr)  # -st x + ct y
+            add(pn, mul(a, xn, out=tmp), out=pn)  # p + a xn
+            yn = mul(ca, yr)
+            add(yn, mul(sa, z, out=tmp), out=yn)  # ca yr + sa z
+            zn = mul(ca, z)
+            np.subtract(zn, mul(sa, yr, out=tmp), out=zn)  # -sa yr + ca z
+            x, y, z, p = xn, yn, zn, pn
         else:
             # Rx(alpha) Tx(a) Rz(theta) Tz(d)
-            yr = ca * y + sa * z
-            zr = -sa * y + ca * z
-            p = p + a * x
-            xn = ct * x + st * yr
-            yn = -st * x + ct * yr
-            z = zr
-            p = p + d * z
-            x, y = xn, yn
+            yr = mul(ca, y)
+            add(yr, mul(sa, z, out=tmp), out=yr)  # ca y + sa z
+            zr = mul(ca, z)
+            np.subtract(zr, mul(sa, y, out=tmp), out=zr)  # -sa y + ca z
+            pn = add(p, mul(a, x, out=tmp))  # p + a x
+            xn = mul(ct, x)
+            add(xn, mul(st, yr, out=tmp), out=xn)  # ct x + st yr
+            yn = mul(ct, yr)
+            np.subtract(yn, mul(st, x, out=tmp), out=yn)  # -st x + ct yr
+            add(pn, mul(d, zr, out=tmp), out=pn)  # p + d z
+            x, y, z, p = xn, yn, zr, pn
         if keep or i == n_rows - 1:
             frames.append((x, y, z, p))
     return frames, (n_batch,)
