@@ -140,3 +140,70 @@ def test_a_robot_without_parallel_axes_says_so(capsys, tmp_path) -> None:
     assert code == 0, err
     assert "franka" in said.lower() and "no nominally parallel consecutive joint axes" in said
     assert "parallel_axes" not in json.loads((tmp_path / "o" / "calibration.json").read_text())
+
+
+def test_within_series_holdout_with_the_residual_model(capsys, tmp_path) -> None:
+    """``--holdout-groups 0.2 --residual kernel`` on own data with a pose-dependent ripple the
+    physics cannot express: the residual model, fitted on the training part of the split, beats
+    the physics on the held-out pose groups of every series; printed beside the physics, recorded
+    in calibration.json protocols, and the library's protocol on the same split (residual model
+    drawn from seed + 1) gives the same numbers. (The leave-series-out s3 rides along.)"""
+    from robacc.datasets import Measurements
+    from robacc.estimation.calibration import tool_row_from_offset
+    from robacc.estimation.protocols import within_series_holdout
+    from robacc.io import write_measurements
+    from robacc.io.model_file import load_model
+    from robacc.kinematics.chain import fk_tool, tcp_position
+
+    ur10 = load_model("ur10")
+    rows = ur10.rows.copy()
+    rows[1, 2] += 0.3e-3
+    probe = fk_tool(ur10)[:3, 3] + [0.005, 0.003, 0.0]
+    rows[-1] = tool_row_from_offset(probe, reference=ur10.tool, convention="dh")
+    rng = np.random.default_rng(21)
+    centre = np.array([0.3, -1.2, 1.1, -1.4, -1.5, 0.2])
+    series = []
+    for name, shift in (("s1", (2.0, 0.5, -0.4)), ("s2", (1.0, -1.0, 0.2)), ("s3", (1, 1, 0))):
+        q = np.repeat(centre + rng.uniform(-0.35, 0.35, size=(150, 6)), 2, axis=0)
+        p = tcp_position(ur10, q, rows=rows)
+        p[:, 0] += 0.3e-3 * np.sin(8 * q[:, 0]) * np.cos(6 * q[:, 1])
+        p += rng.normal(scale=5e-6, size=p.shape) + np.asarray(shift)
+        series.append((name, q, p))
+        write_measurements(
+            tmp_path / f"{name}.csv",
+            Measurements(
+                point=[f"P{i // 2 + 1}" for i in range(300)],
+                cycle=np.tile([1, 2], 150),
+                p_tracker=p,
+                q=q,
+            ),
+        )
+    out = tmp_path / "cal"
+    code, said, err = _main(
+        capsys,
+        *("calibrate", "--robot", "ur10", "--data", tmp_path / "s1.csv"),
+        *("--data", tmp_path / "s2.csv", "--data", tmp_path / "s3.csv", "--train", "s1,s2"),
+        *("--test", "s3", "--holdout-groups", "0.2"),
+        *("--residual", "kernel", "--no-parallel-axes", "-o", out),
+    )
+    assert code == 0, err
+    assert "+residual" in said and "residual model fitted on the training rows of the split" in said
+    within = json.loads((out / "calibration.json").read_text())["protocols"]["within_series"]
+    hyb = within["residual_model"]
+    assert within["pooled"]["rms_mm"] > 0.1  # the ripple stays in the physics
+    assert hyb["pooled"]["rms_mm"] < 0.5 * within["pooled"]["rms_mm"]
+    for k in ("s1", "s2"):
+        assert hyb["test"][k]["rms_mm"] < within["test"][k]["rms_mm"]
+        assert f"{hyb['test'][k]['rms_mm']:9.3f}" in said
+    lib = within_series_holdout(
+        ur10,
+        series[:2],
+        fraction=0.2,
+        rng=np.random.default_rng(0),
+        residual={"rng": np.random.default_rng(1)},
+        compliance=False,
+        base_tilt=False,
+        probe0=fk_tool(ur10)[:3, 3],
+    )
+    assert lib.residual is not None
+    assert hyb["pooled"]["rms_mm"] == pytest.approx(lib.residual["pooled"]["rms_mm"], rel=1e-6)

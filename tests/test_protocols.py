@@ -125,3 +125,43 @@ def test_within_series_holdout_splits_the_orientations_too(ur10):
     )
     assert hold.result.R_flange_probe is not None
     assert hold.pooled["rms_mm"] < 1e-6 and hold.pooled["n"] == 2 * 2 * 10
+
+
+def _dense_with_ripple(ur10, rng: np.random.Generator, n_poses: int) -> list:
+    """Two series of revisited poses in one small joint region, DH deviations plus a 0.3 mm
+    ripple over q1, q2 (sin 8 q1 cos 6 q2 along x): no DH, compliance or tilt term expresses it."""
+    rows = ur10.rows.copy()
+    rows[1, 2] += 0.3e-3
+    rows[-1] = [0.0, 0.09, 0.004, 0.0]
+    centre = np.array([0.3, -1.2, 1.1, -1.4, -1.5, 0.2])
+    series = []
+    for name, shift in (("S1", (2.0, 0.5, -0.4)), ("S2", (1.0, -1.0, 0.2))):
+        q = centre + rng.uniform(-0.35, 0.35, size=(n_poses, 6))
+        q = np.repeat(q, 2, axis=0) + rng.normal(scale=1e-7, size=(2 * n_poses, 6))
+        p = tcp_position(ur10, q, rows=rows)
+        p[:, 0] += 0.3e-3 * np.sin(8 * q[:, 0]) * np.cos(6 * q[:, 1])
+        p += rng.normal(scale=5e-6, size=p.shape)
+        series.append((name, q, p + np.asarray(shift)))
+    return series
+
+
+def test_within_series_holdout_with_the_residual_model(ur10):
+    """A pose-dependent error the physics cannot express: on the held-out pose groups the
+    residual model, fitted on the training rows only, removes most of what the physics leaves;
+    without ``residual=`` there is no such record, and the physics numbers are the same."""
+    series = _dense_with_ripple(ur10, np.random.default_rng(21), 150)
+    kw = {"fraction": 0.2, "seed": 0, "probe0": (0, 0, 0.09)}
+    opts = {"n_centres": 300, "n_likelihood": 300, "rng": np.random.default_rng(1)}
+    hold = within_series_holdout(ur10, series, rng=np.random.default_rng(0), residual=opts, **kw)
+    hyb = hold.residual
+    assert hyb is not None and set(hyb["test"]) == {"S1", "S2"}
+    assert hold.pooled["rms_mm"] > 0.1  # the ripple stays in the physics
+    assert hyb["pooled"]["rms_mm"] < 0.4 * hold.pooled["rms_mm"]
+    for k in ("S1", "S2"):
+        assert hyb["test"][k]["rms_mm"] < 0.5 * hold.test[k]["rms_mm"]
+        assert hyb["test"][k]["n"] == hold.test[k]["n"]
+        assert 0.0 < hyb["applied_fraction"][k] <= 1.0 and hyb["predicted_std_rms_mm"][k] > 0
+    assert hold.document()["residual_model"]["pooled"] == hyb["pooled"]
+    plain = within_series_holdout(ur10, series, rng=np.random.default_rng(0), **kw)
+    assert plain.residual is None and "residual_model" not in plain.document()
+    assert plain.pooled["rms_mm"] == pytest.approx(hold.pooled["rms_mm"], rel=1e-12)

@@ -272,8 +272,11 @@ def cli_calibrate(args: Any, say: Callable[[str], None]) -> int:
 
     Protocols: ``--test`` series are held out whole (leave-series-out: only their base re-fitted);
     ``--holdout-groups F [--seed N]`` also runs the within-series hold-out of a fraction of the
-    pose groups of every training series (:mod:`robacc.estimation.protocols`). Both are printed
-    with the repeatability floor of every series and recorded in calibration.json ``protocols``.
+    pose groups of every training series (:mod:`robacc.estimation.protocols`); with
+    ``--residual kernel`` the residual model is fitted on the training part of that split too
+    (settings from it only, its gate cross-validated over its pose groups, drawn from seed + 1)
+    and judged on the held-out groups beside the physics. Both protocols are printed with the
+    repeatability floor of every series and recorded in calibration.json ``protocols``.
     """
     from robacc.io.calibration_file import write_calibration
     from robacc.io.model_file import load_model
@@ -417,6 +420,11 @@ def _protocols(
                 fraction=fraction,
                 rng=np.random.default_rng(seed),
                 seed=seed,
+                # the residual model's subsets and folds from the next seed (as
+                # benchmarks/experiments/residual_protocols.py draws them)
+                residual={"rng": np.random.default_rng(seed + 1)}
+                if getattr(args, "residual", None)
+                else None,
                 **options,
             )
         except EstimationError as exc:
@@ -433,19 +441,11 @@ def _protocol_lines(protocols: Mapping[str, Any]) -> list[str]:
     within = protocols.get("within_series")
     loso = protocols.get("leave_series_out")
     if within:
-        g = within["groups"]
         lines.append(
             f"within-series hold-out ({100 * within['fraction']:g} % of the pose groups of every "
             f"training series held out, seed {within['seed']}; calibrated on the rest):"
         )
-        lines.append(f"  {'series':6s} {'groups':>11s} {'n test':>7s} {'rms':>7s} [mm]")
-        for k, v in within["test"].items():
-            held = f"{g[k]['held_out']}/{g[k]['total']}"
-            lines.append(f"  {k:6s} {held:>11s} {v['n']:7d} {v['rms_mm']:7.3f}")
-        lines.append(
-            f"  {'pooled':6s} {'':>11s} {within['pooled']['n']:7d} "
-            f"{within['pooled']['rms_mm']:7.3f}"
-        )
+        lines.extend(_within_rows(within))
     if loso:
         lines.append(
             "leave-series-out (train "
@@ -459,6 +459,38 @@ def _protocol_lines(protocols: Mapping[str, Any]) -> list[str]:
             "repeatability floor (3-D scatter of revisited poses): "
             + ", ".join(f"{k} {format_floor(v)}" for k, v in floors.items())
         )
+    return lines
+
+
+def _within_rows(within: Mapping[str, Any]) -> list[str]:
+    """The rows of the within-series table: held-out RMS of the physics and, with
+    ``--residual``, of physics + residual model (its share of corrected rows, its predicted std)."""
+    g, hyb = within["groups"], within.get("residual_model")
+    head = f"  {'series':6s} {'groups':>11s} {'n test':>7s} {'physics':>8s}"
+    if hyb:
+        head += f" {'+residual':>9s} {'corrected':>9s} {'pred.std':>8s}"
+    lines = [head + " [mm]"]
+    for k, v in within["test"].items():
+        held = f"{g[k]['held_out']}/{g[k]['total']}"
+        row = f"  {k:6s} {held:>11s} {v['n']:7d} {v['rms_mm']:8.3f}"
+        if hyb:
+            row += (
+                f" {hyb['test'][k]['rms_mm']:9.3f} {100 * hyb['applied_fraction'][k]:8.1f}%"
+                f" {hyb['predicted_std_rms_mm'][k]:8.3f}"
+            )
+        lines.append(row)
+    pooled = (
+        f"  {'pooled':6s} {'':>11s} {within['pooled']['n']:7d} {within['pooled']['rms_mm']:8.3f}"
+    )
+    if hyb:
+        pooled += f" {hyb['pooled']['rms_mm']:9.3f}"
+        lines.append(pooled)
+        lines.append(
+            f"  residual model fitted on the training rows of the split (coverage gate "
+            f"{hyb['min_coverage']:g} by cross-validation over their pose groups)"
+        )
+    else:
+        lines.append(pooled)
     return lines
 
 

@@ -25,7 +25,11 @@ from numpy.typing import NDArray
 
 from robacc.errors import EstimationError
 from robacc.estimation.calibration import CalibrationResult, Series, calibrate, error_stats
-from robacc.estimation.residual_model import pose_groups, repeatability_floor
+from robacc.estimation.residual_model import (
+    fit_residual_model,
+    pose_groups,
+    repeatability_floor,
+)
 from robacc.kinematics.model import RobotModel
 
 FloatArray = NDArray[np.float64]
@@ -107,6 +111,12 @@ class WithinSeriesHoldout:
         The repeatability floor per series (:func:`repeatability_floors`).
     result : CalibrationResult
         The calibration on the training rows (not the one a campaign hands off).
+    residual : dict or None
+        With a residual model (``residual=`` of :func:`within_series_holdout`): its held-out
+        ``test`` statistics per series and ``pooled`` (physics + correction, same bases, mm), the
+        ``min_coverage`` gate its cross-validation over training pose groups chose, the share of
+        held-out rows it corrects (``applied_fraction``) and the RMS of its 3-D predicted std
+        (``predicted_std_rms_mm``) per series; None without.
     """
 
     fraction: float
@@ -116,6 +126,7 @@ class WithinSeriesHoldout:
     groups: dict[str, dict[str, int]]
     floors: dict[str, dict[str, Any]]
     result: CalibrationResult = field(repr=False)
+    residual: dict[str, Any] | None = None
 
     def document(self) -> dict[str, Any]:
         """JSON-ready record of the protocol and its numbers (``calibration.json`` protocols)."""
@@ -130,6 +141,7 @@ class WithinSeriesHoldout:
             "test": {k: dict(v) for k, v in self.test.items()},
             "pooled": dict(self.pooled),
             "repeatability_floor": {k: dict(v) for k, v in self.floors.items()},
+            **({"residual_model": self.residual} if self.residual is not None else {}),
         }
 
 
@@ -140,6 +152,7 @@ def within_series_holdout(
     fraction: float,
     rng: np.random.Generator,
     seed: int | None = None,
+    residual: Mapping[str, Any] | None = None,
     **options: Any,
 ) -> WithinSeriesHoldout:
     """Calibrate on the rest of every series after holding out a fraction of its pose groups.
@@ -157,6 +170,12 @@ def within_series_holdout(
         Draws the split.
     seed : int, optional
         Recorded with the result (the seed ``rng`` was made from).
+    residual : mapping, optional
+        Also fit the residual model (:func:`robacc.estimation.residual_model.fit_residual_model`
+        with these keyword options, e.g. ``rng``, ``n_centres``) on the training rows' base-frame
+        residuals after the physics, its gate cross-validated over the training pose groups
+        (``"<series>:<group>"``, the groups of the whole series), every setting from the
+        training rows only; the held-out rows are judged with its correction in the same bases.
     **options
         Passed to :func:`calibrate` (``compliance``, ``base_tilt``, ``parallel_axes``,
         ``probe0``, ...). ``rotations`` must map series names to all rows; they are split too.
@@ -173,12 +192,7 @@ def within_series_holdout(
     if rotations is not None:
         opts["rotations"] = {k: np.asarray(rotations[k])[~masks[k]] for k in masks}
     res = calibrate(model, train, **opts)
-    errors = {}
-    for name, q, p in series:
-        held = masks[name]
-        T = res.T_tracker_base[name]
-        pred = res.predict_base(_rows(q, held)) @ T[:3, :3].T + T[:3, 3]
-        errors[name] = _rows(p, held) - pred
+    errors = {name: _base_residual(res, name, q, p, masks[name]) for name, q, p in series}
     groups = {}
     for name, q, _ in series:
         g = pose_groups(np.asarray(q, dtype=float))
@@ -197,7 +211,56 @@ def within_series_holdout(
         groups=groups,
         floors=repeatability_floors(series),
         result=res,
+        residual=None if residual is None else _residual(res, series, masks, errors, residual),
     )
+
+
+def _base_residual(
+    res: CalibrationResult, name: str, q: Any, p: Any, rows: BoolArray
+) -> FloatArray:
+    """Measured minus physics of ``rows`` in the series' fitted base frame [m], (n, 3)."""
+    T = np.asarray(res.T_tracker_base[name])
+    return (_rows(p, rows) - T[:3, 3]) @ T[:3, :3] - res.predict_base(_rows(q, rows))
+
+
+def _residual(
+    res: CalibrationResult,
+    series: Sequence[Series],
+    masks: Mapping[str, BoolArray],
+    errors: Mapping[str, FloatArray],
+    options: Mapping[str, Any],
+) -> dict[str, Any]:
+    """The residual model fitted on the training rows, judged on the held-out rows."""
+    names = [str(name) for name, _, _ in series]
+    q_tr = np.vstack([_rows(q, ~masks[str(n)]) for n, q, _ in series])
+    r_tr = np.vstack([_base_residual(res, str(n), q, p, ~masks[str(n)]) for n, q, p in series])
+    groups = np.concatenate(
+        [
+            np.char.add(
+                f"{n}:", pose_groups(np.asarray(q, dtype=float))[~masks[str(n)]].astype(str)
+            )
+            for n, q, _ in series
+        ]
+    )
+    hm = fit_residual_model(q_tr, r_tr, groups=groups, **dict(options))
+    test, applied, std, pooled = {}, {}, {}, []
+    for n, q, _ in series:
+        pred = hm.predict(_rows(q, masks[str(n)]))
+        e = errors[str(n)] - pred.correction
+        pooled.append(e)
+        test[str(n)] = error_stats(e)
+        applied[str(n)] = float(pred.applied.mean())
+        std[str(n)] = float(np.sqrt(np.mean(pred.std_3d**2)) * 1e3)
+    return {
+        "method": "Gaussian process of the base-frame residual per axis over sin/cos of the "
+        "joints (robacc.estimation.residual_model), fitted on the training rows; coverage gate by "
+        "cross-validation over training pose groups",
+        "min_coverage": float(hm.min_coverage),
+        "test": {k: test[k] for k in names},
+        "pooled": error_stats(np.vstack(pooled)),
+        "applied_fraction": {k: applied[k] for k in names},
+        "predicted_std_rms_mm": {k: std[k] for k in names},
+    }
 
 
 def _rows(a: Any, mask: BoolArray) -> FloatArray:
