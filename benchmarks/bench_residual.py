@@ -58,6 +58,7 @@ def _module_at(rev: str) -> Any:
     spec = importlib.util.spec_from_file_location(f"residual_model_{rev}", path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
     spec.loader.exec_module(mod)
     return mod
 

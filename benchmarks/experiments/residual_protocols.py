@@ -1,14 +1,16 @@
 """The hybrid residual model on the IPA UR10 data under both protocols of issue 17 (an experiment).
 
 Run from the repository root: ``.venv/bin/python benchmarks/experiments/residual_protocols.py
-[--seed 0] [--centres 2000] [--likelihood 1000] [--skip-within] [--skip-loso] [--skip-bench]``.
+[--seed 0] [--centres 2000] [--likelihood 1000] [--variance-centres 500] [--skip-within]
+[--skip-loso] [--skip-bench]``.
 
 Physics = ``robacc calibrate --compliance`` (DH + probe + per-series bases + gravity compliance of
 joints 2, 3 + mounting tilt). Hybrid = physics + :mod:`robacc.estimation.residual_model` fitted on
 the training rows' base-frame residuals (GP, ARD kernel on sin/cos of q1..q5 per base axis,
 hyperparameters by marginal likelihood on ``--likelihood`` random training rows, DTC on
-``--centres`` random training rows, the coverage gate by 5-fold cross-validation over training
-pose groups). No setting ever looks at a test row.
+``--centres`` random training rows, its variance on the first ``--variance-centres`` of them, the
+coverage gate by 5-fold cross-validation over training pose groups). No setting ever looks at a
+test row.
 
 Protocols
   - within-series hold-out (interpolation): in each series a random 20 % of the pose groups (all
@@ -23,22 +25,35 @@ Protocols
     (:func:`robacc.estimation.residual_model.repeatability_floor`); C has no revisits.
   - bench: fit and prediction with 10^4 training rows of Series A (wall seconds, this machine).
 
-Results (seed 0, defaults, 2026-12-16, on a 2-core machine shared with a load average of 6-9):
+Results (seed 0, defaults, 2026-12-16 evening, the fast engine: block-sparse Gram matrices, CV
+by subtracting a fold's Gram matrix, variance on 500 centres, block-diagonal likelihood over blocks
+of 500 rows; a 2-core machine shared at a load average of 15-25):
 
   repeatability floor: A 0.082 mm (dof 103), B 0.150 (293), C - (no revisits), D 0.048 (57)
   within-series hold-out [mm]   A      B      C      D      all
     physics                   0.424  0.450  0.488  0.394  0.436
-    physics + residual        0.117  0.360  0.258  0.334  0.191   (gate 0 by CV; 98.5-100 % applied)
-    RMS predicted std 3-D     0.075  0.296  0.176  0.324  0.145
-    by NN distance to training: <0.03: 0.430 -> 0.099 (std 0.076); 0.03-0.06: 0.438 -> 0.141;
-    0.06-0.15: 0.415 -> 0.193; >0.15: 0.460 -> 0.332 (std 0.271)
+    physics + residual        0.115  0.366  0.258  0.354  0.193   (gate 0 by CV; 80-99.6 % applied)
+    RMS predicted std 3-D     0.165  0.356  0.325  0.378  0.232
+    by NN distance to training: <0.03: 0.430 -> 0.102 (std 0.167); 0.03-0.06: 0.438 -> 0.139;
+    0.06-0.15: 0.415 -> 0.195; >0.15: 0.460 -> 0.337 (std 0.348)
   leave one series out [mm]     A      B      C      D
     physics                   0.473  0.427  0.490  0.436
-    physics + residual        0.456  0.427  0.490  0.436   (gate 0, 1, 1, 1: B, C, D refused by
-                                                            the inner leave-one-series-out CV)
-  bench: 10^4 rows of A, 2000 centres, 1000 likelihood rows, BLAS single-threaded: fit 100.5 s
-    (hyperparameters, DTC and 5-fold CV), predict 10^4 rows 19.2 s (wall, under that load) -- not
-    yet "seconds": the O(n m^2) products of the three per-axis kernels dominate.
+    physics + residual        0.473  0.427  0.490  0.436   (gate 0.5, 1, 1, 1: A corrected on 1.9 %
+                                                            of its rows, B, C, D refused)
+  The earlier engine (commit a538553: exact DTC algebra on the whole of every fold, variance on
+  all 2000 centres, exact likelihood on 1000 rows) gave within A 0.117, all 0.191, predicted std
+  0.075 on A, and LOSO A 0.456 (gate 0, 96.6 % applied). Now the inner leave-one-series-out CV
+  picks gate 0.5 for A (CV 0.449 against 0.450 for the physics: a near tie), so A keeps the
+  physics' 0.473; with ``--variance-centres 1000`` the same (gate 0.5, 3.3 % applied, 0.473). No
+  series is worse than the physics either way.
+  bench (``.venv/bin/python benchmarks/bench_residual.py --baseline a538553``; 10^4 rows of A, one
+  BLAS thread, CPU seconds of the process, load average 6-12):
+                      fit 10^3   fit 10^4 (incl. CV)   predict 10^4
+    a538553             29.2 s       62.9 s               19.2 s
+    now                  8.9 s       20.4 s                1.3 s
+  (wall 29 / 77 / 5.3 s now under that load). The fit is not yet "seconds": the hyperparameters
+  (~40 likelihood evaluations per axis) and 18 Cholesky factors of 2000 x 2000 (three axes x the
+  full fit and five folds) remain.
 """
 
 from __future__ import annotations
@@ -114,6 +129,7 @@ def within_series(series: dict[str, Any], model: Any, args: Any) -> list[str]:
         r_tr,
         groups=np.concatenate(groups),
         n_centres=args.centres,
+        n_variance_centres=args.variance_centres,
         n_likelihood=args.likelihood,
         rng=np.random.default_rng(args.seed + 1),
     )
@@ -188,6 +204,7 @@ def leave_one_series_out(series: dict[str, Any], model: Any, args: Any) -> list[
             tr,
             cv="series",
             n_centres=args.centres,
+            n_variance_centres=args.variance_centres,
             n_likelihood=args.likelihood,
             rng=np.random.default_rng(args.seed + 1),
         )
@@ -221,6 +238,7 @@ def bench(series: dict[str, Any], model: Any, args: Any) -> list[str]:
         s.q[:n],
         r,
         n_centres=args.centres,
+        n_variance_centres=args.variance_centres,
         n_likelihood=args.likelihood,
         rng=np.random.default_rng(args.seed),
     )
@@ -239,6 +257,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--centres", type=int, default=2000)
     ap.add_argument("--likelihood", type=int, default=1000)
+    ap.add_argument("--variance-centres", type=int, default=500)
     ap.add_argument("--skip-within", action="store_true")
     ap.add_argument("--skip-loso", action="store_true")
     ap.add_argument("--skip-bench", action="store_true")
