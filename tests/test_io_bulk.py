@@ -309,3 +309,15 @@ def test_byte_parser_declines_what_it_does_not_parse(cell: str) -> None:
     assert got is not None and got[3] is not None
     assert _vector_numbers(got[3], 0, False) is None
     assert _vector_numbers(got[3], 1, False) is not None
+
+
+def test_more_rows_than_counted_declines_the_bulk_path() -> None:
+    """A file that grew between the line count and the read: the bulk reader declines (the
+    whole-file reader then takes it), it does not fail."""
+    from robacc.io.csvtable import _bytes_blocks, _read_blocks
+
+    data = b"point,a\n" + b"".join(b"P%d,%d\n" % (i, i) for i in range(5))
+    kw = {"delimiter": ",", "decimal_comma": False, "text": {"point"}, "raw": data}
+    assert _read_blocks(_bytes_blocks(data), "t.csv", capacity=3, **kw) is None
+    table = _read_blocks(_bytes_blocks(data), "t.csv", capacity=7, **kw)
+    assert table is not None and parse_floats(table, "a").tolist() == [0, 1, 2, 3, 4]

@@ -731,8 +731,8 @@ def _read_blocks(
             _, numbers, blank_here, cells, n_lines = rows
             number += n_lines
             blank += blank_here
-            if cells is not None:
-                cols.add(cells, numbers)
+            if cells is not None and not cols.add(cells, numbers):
+                return None  # grew while read: the whole-file reader takes it
         pos = 0
         block = next(blocks, _END)
     if not cols.rows:
@@ -1084,12 +1084,13 @@ class _FastColumns:
         self.texts: list[list[str] | None] = [None] * n
         self.lines = np.empty(capacity, dtype=np.int64)
 
-    def add(self, cells: _Cells, numbers: IntArray) -> None:
-        """Add the cells of one block's rows, and their line numbers."""
+    def add(self, cells: _Cells, numbers: IntArray) -> bool:
+        """Add the cells of one block's rows, and their line numbers; False (nothing added) if
+        there are more rows than the capacity (a file that grew since its lines were counted)."""
         kinds, values, texts = self.kinds, self.values, self.texts
         at, k = self.rows, len(numbers)
-        if at + k > self.capacity:  # cannot happen (the capacity counts the line ends)
-            raise AssertionError("more rows than lines")  # pragma: no cover
+        if at + k > self.capacity:
+            return False
         self.lines[at : at + k] = numbers
         for j in range(len(self.header)):
             if kinds[j] == "?":
@@ -1116,6 +1117,7 @@ class _FastColumns:
                     texts_j = texts[j] = [""] * self.capacity
                 texts_j[at : at + k] = fast
         self.rows = at + k
+        return True
 
     def finish(self) -> tuple[list[list[str] | _NumberColumn | _RawColumn], IntArray]:
         """The columns for :class:`Table`, and the line number of each row."""
