@@ -191,3 +191,29 @@ def test_single_threaded_limits_and_restores():
     after = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
     assert all(n == 1 for n in inside)
     assert after == before
+
+
+def test_single_threaded_also_limits_scipys_blas_when_first_used_before_scipy():
+    """numpy and scipy ship separate OpenBLAS copies; a controller made before scipy.linalg was
+    loaded would leave scipy's LAPACK threaded (fresh interpreter: nothing imported before)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy\n"
+        "from robacc.estimation.lm import single_threaded\n"
+        "with single_threaded():\n"
+        "    pass\n"
+        "import scipy.linalg\n"
+        "from threadpoolctl import threadpool_info\n"
+        "with single_threaded():\n"
+        "    print(sorted({i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'}))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**__import__("os").environ, "OPENBLAS_NUM_THREADS": "2"},
+    )
+    assert out.stdout.strip() == "[1]"

@@ -200,6 +200,9 @@ class BatchResult:
 
 @lru_cache(maxsize=1)
 def _controller() -> Any:
+    # numpy and scipy each bring their own OpenBLAS; a controller made before scipy.linalg is
+    # loaded does not see scipy's copy and leaves its LAPACK calls threaded.
+    import scipy.linalg  # noqa: F401
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
