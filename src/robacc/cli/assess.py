@@ -222,11 +222,16 @@ def render_outputs(doc: dict[str, Any], *, html: bool, verbose: bool = False) ->
     from robacc.report.json import report_json
     from robacc.report.markdown import report_markdown
 
-    texts = {"report.json": report_json(doc), "report.md": report_markdown(doc)}
+    pending = None
     if html:
-        from robacc.report.html import render_report_html
+        # the page's figures render in a forked child on the other core meanwhile; it sees the
+        # document as it is now, and the JSON and Markdown renderers do not change it
+        from robacc.report.html import start_report_html
 
-        texts["report.html"] = render_report_html(doc)
+        pending = start_report_html(doc)
+    texts = {"report.json": report_json(doc), "report.md": report_markdown(doc)}
+    if pending is not None:
+        texts["report.html"] = pending()
     return texts
 
 
