@@ -253,7 +253,8 @@ def test_real_series_d_with_the_calibrated_predictor(ipa_calibration, capsys, tm
     assert code == 0, err
     doc = json.loads((out / "report.json").read_text())
     cal = json.loads((ipa_calibration / "calibration.json").read_text())
-    assert doc["calibration"]["terms"] == ["c2", "c3", "tilt_x", "tilt_y"]
+    # calibrate fits beta of rows 2, 3 by default (cli.calibrate.PARALLEL_AXES_DEFAULT)
+    assert doc["calibration"]["terms"] == ["c2", "c3", "tilt_x", "tilt_y", "beta2", "beta3"]
     assert len(doc["points"]) == 68 * 9
     rms_assess = doc["registration"]["rms_residual_mm"]
     rms_calibrate = cal["test"]["D"]["rms_mm"]
@@ -270,9 +271,10 @@ def test_real_series_d_with_the_calibrated_predictor(ipa_calibration, capsys, tm
     assert poses.q is not None
     X_M = meas.mean_positions(list(poses.points))
     assert _rms_mm(pred.predict_base(poses.q), X_M) == pytest.approx(rms_assess, abs=atol_mm)
-    assert rms_calibrate == pytest.approx(0.4364, abs=0.002)  # README, held-out D
-    assert rms_assess == pytest.approx(0.4388, abs=0.002)
-    # against the model file alone (README: 0.58 mm through --robot cal/model.toml)
+    # README, held-out D with beta (0.4364 and 0.4388 mm without it, --no-parallel-axes)
+    assert rms_calibrate == pytest.approx(0.4335, abs=0.002)
+    assert rms_assess == pytest.approx(0.4360, abs=0.002)
+    # against the model file alone (README: 0.56 mm through --robot cal/model.toml)
     code, err = run(
         capsys,
         "assess",

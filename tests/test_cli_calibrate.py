@@ -97,9 +97,16 @@ def test_holdout_without_test_and_bad_fractions(capsys, tmp_path) -> None:
     code, said, err = _main(capsys, *base, "--holdout-groups", "0.3", "-o", tmp_path / "a")
     assert code == 0, err
     assert "within-series hold-out (30 %" in said and "leave-series-out" not in said
-    assert "parallel-axis" not in said  # off by default
+    assert "parallel-axis beta (rows with nominally parallel axes" in said  # on by default
     doc = json.loads((tmp_path / "a" / "calibration.json").read_text())
     assert "leave_series_out" not in doc["protocols"] and doc["test"] == {}
+    assert "parallel_axes" in doc["predictor"]
+    code, said, err = _main(
+        capsys, *base, "--holdout-groups", "0.3", "--no-parallel-axes", "-o", tmp_path / "n"
+    )
+    assert code == 0, err
+    assert "parallel-axis" not in said  # switched off: calibrated as before beta
+    doc = json.loads((tmp_path / "n" / "calibration.json").read_text())
     assert "parallel_axes" not in doc["predictor"] and doc["predictor"]["format"] == 1
     for bad in ("0", "1", "nan", "-0.2"):
         code, _, err = _main(capsys, *base, "--holdout-groups", bad, "-o", tmp_path / "b")

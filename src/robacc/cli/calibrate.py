@@ -168,9 +168,12 @@ def _fit(args: Any, model: Any, inp: _Input) -> Any:
         raise inp.named(exc, inp.train) from None
 
 
-PARALLEL_AXES_DEFAULT = False
+PARALLEL_AXES_DEFAULT = True
 """Whether ``calibrate`` fits Hayati's parallel-axis beta without ``--parallel-axes`` /
-``--no-parallel-axes``."""
+``--no-parallel-axes``: on by default since it lowered every leave-one-series-out fold of the
+IPA data (A 0.473 -> 0.462, B 0.427 -> 0.420, C 0.490 -> 0.487, D 0.436 -> 0.433 mm) and the
+within-series hold-out (pooled 0.436 -> 0.434 mm); the rows are chosen from the model (none for
+a robot without nominally parallel consecutive axes, which then calibrates as before)."""
 
 
 def _parallel_axes(args: Any) -> bool:
@@ -191,7 +194,9 @@ def _options(args: Any, inp: _Input) -> dict[str, Any]:
         "rotations": rotations,
         "orientation_scale": scale if scale > 0 else ORIENTATION_SCALE,
         # the mounting tilt comes with the gravity compliance (lower held-out RMS on every
-        # leave-one-out fold of the IPA data); --no-base-tilt leaves it out
+        # leave-one-out fold of the IPA data without beta; with beta on B and C, not on A and D:
+        # A 0.462/0.457, B 0.420/0.433, C 0.487/0.501, D 0.433/0.429 mm with/without the tilt);
+        # --no-base-tilt leaves it out
         "base_tilt": compliance and bool(getattr(args, "base_tilt", True)),
         "parallel_axes": _parallel_axes(args),
     }
