@@ -214,3 +214,26 @@ def test_within_series_holdout_with_the_residual_model(capsys, tmp_path) -> None
     )
     assert lib.residual is not None
     assert hyb["pooled"]["rms_mm"] == pytest.approx(lib.residual["pooled"]["rms_mm"], rel=1e-6)
+
+
+IPA_FULL = Path(__file__).resolve().parents[1] / "data" / "ipa-robot-accuracy"
+
+
+@pytest.mark.slow
+def test_ipa_within_series_holdout_with_the_residual_model(capsys, tmp_path) -> None:
+    """The README's within-series rows through ``calibrate`` (issue 17: the residual model at
+    <= 0.12 mm on Series A and <= 0.20 mm pooled, fitted on the training part of the split)."""
+    out = tmp_path / "cal"
+    code, _, err = _main(
+        capsys,
+        *("calibrate", "--robot", "ur10", "--ipa", IPA_FULL, "--train", "A,B,C,D"),
+        *("--compliance", "--holdout-groups", "0.2", "--seed", "0", "--residual", "kernel"),
+        *("-o", out),
+    )
+    assert code == 0, err
+    within = json.loads((out / "calibration.json").read_text())["protocols"]["within_series"]
+    hyb = within["residual_model"]
+    assert within["pooled"]["rms_mm"] == pytest.approx(0.434, abs=0.002)  # physics + beta
+    assert hyb["test"]["A"]["rms_mm"] <= 0.12 and hyb["pooled"]["rms_mm"] <= 0.20
+    for k in "ABCD":
+        assert hyb["test"][k]["rms_mm"] < within["test"][k]["rms_mm"]
