@@ -3,9 +3,10 @@
 Run from the repository root: ``.venv/bin/python benchmarks/experiments/calibration_parallel_axes.py
 [--seed 0] [--fraction 0.2]``.
 
-Physics = ``robacc calibrate --compliance`` (DH + probe + per-series bases + gravity compliance of
-joints 2, 3 + mounting tilt); ``parallel_axes=True`` (``--parallel-axes``) adds beta_2, beta_3 (the
-UR10 rows whose axes are nominally parallel). The start probe is the first training series'
+Physics = ``robacc calibrate --compliance --no-parallel-axes`` (DH + probe + per-series bases +
+gravity compliance of joints 2, 3 + mounting tilt); ``parallel_axes=True`` (``calibrate``'s
+default since beta lowered every fold here) adds beta_2, beta_3 (the UR10 rows whose axes are
+nominally parallel). The start probe is the first training series'
 ``Trafo_TM_F_init`` translation that has one, as in the CLI.
 
 - Leave one series out: every fold trains on three series (all their rows) and re-fits only the
@@ -15,7 +16,7 @@ UR10 rows whose axes are nominally parallel). The start probe is the first train
 - Within-series hold-out (:func:`robacc.estimation.protocols.within_series_holdout`): a random
   ``--fraction`` of the pose groups of every series held out (seed ``--seed``), the physics
   calibrated on the rest of all four; = ``robacc calibrate --ipa ... --train A,B,C,D --compliance
-  [--parallel-axes] --holdout-groups 0.2 --seed 0``.
+  [--no-parallel-axes] --holdout-groups 0.2 --seed 0``.
 - The repeatability floor of every series from its revisited poses.
 """
 
