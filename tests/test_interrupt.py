@@ -98,6 +98,17 @@ class Interrupted:
     stderr: str
 
 
+def _wait_until_numpy_is_loaded(proc: subprocess.Popen[str], deadline: float) -> None:
+    maps = Path(f"/proc/{proc.pid}/maps")
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            if "_multiarray_umath" in maps.read_text():
+                return
+        except OSError:  # no /proc (not Linux): the plain delay below
+            return
+        time.sleep(0.005)
+
+
 def interrupt(
     out: Path,
     old: dict[str, bytes],
@@ -134,6 +145,10 @@ def interrupt(
     t.start()
     deadline = time.monotonic() + 60
     if moment == "computing":
+        # numpy is loaded only once the command runs (inside main's handlers): on a loaded machine
+        # 0.5 s after the start can still be the interpreter's start-up, where Python's own SIGINT
+        # exit (-2) applies, not robacc's
+        _wait_until_numpy_is_loaded(proc, deadline)
         time.sleep(0.5)
     elif moment == "mid-write":
         while proc.poll() is None and time.monotonic() < deadline:
