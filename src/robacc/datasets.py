@@ -116,7 +116,10 @@ class Measurements:
 
     def __post_init__(self) -> None:
         m = len(self.point)
-        object.__setattr__(self, "point", tuple(map(str, self.point)))
+        point = self.point
+        # a reader's names are str already: one pass over their types, not a new str each
+        if not (type(point) is tuple and set(map(type, point)) <= {str}):
+            object.__setattr__(self, "point", tuple(map(str, point)))
         object.__setattr__(self, "cycle", _frozen(self.cycle, np.int64))
         object.__setattr__(self, "p_tracker", _frozen(self.p_tracker))
         object.__setattr__(self, "R_tracker", _frozen(self.R_tracker))

@@ -32,6 +32,23 @@ def available_cores() -> int:
 def _init(fn: Callable[..., Any], common: tuple[Any, ...]) -> None:
     _WORKER["fn"] = fn
     _WORKER["common"] = common
+    _exit_with_parent()
+
+
+def _exit_with_parent(period_s: float = 0.5) -> None:
+    """End this worker when the study's process is gone (killed with SIGKILL, say): the pool's
+    queues then never deliver again, and an orphan would wait on them for ever."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="robacc-parent-watch", daemon=True).start()
 
 
 def _call(item: tuple[Any, ...]) -> Any:
