@@ -30,6 +30,7 @@ import json
 import math
 import os
 import resource
+import signal
 import subprocess
 import sys
 import tempfile
@@ -165,16 +166,22 @@ def run_one(row: str, n: int, max_seconds: float) -> dict[str, Any]:
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
+    # its own session, so that a timeout stops the size's helpers (a study's workers) with it
+    proc = subprocess.Popen(
+        [sys.executable, str(Path(__file__).resolve()), "--one", row, str(n)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )
     try:
-        p = subprocess.run(
-            [sys.executable, str(Path(__file__).resolve()), "--one", row, str(n)],
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=max_seconds,
-        )
+        stdout, stderr = proc.communicate(timeout=max_seconds)
     except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
         return {"row": row, "n": n, "status": f"stopped after {max_seconds:g} s", "load": load}
+    p = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
     if p.returncode != 0:
         tail = (p.stderr.strip().splitlines() or ["?"])[-1]
         return {"row": row, "n": n, "status": f"failed: {tail[:200]}", "load": load}
