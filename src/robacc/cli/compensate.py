@@ -113,27 +113,7 @@ def run(args: argparse.Namespace) -> int:
     plaus = plaus + check_corrections(
         poses.points, comp.correction_m, comp.correction_rad, source=str(args.poses)
     ).enforce(accept=accept)
-    extra: dict[str, str] = {}
-    if args.program:
-        from robacc.io import programs
-
-        generators: dict[str, Callable[..., dict[str, str]]] = {
-            "krl": programs.krl_program,
-            "rapid": programs.rapid_program,
-            "urscript": programs.urscript_program,
-        }
-        generate = generators[args.program]
-        name = {"krl": "compensated", "rapid": "Compensated", "urscript": "compensated"}
-        key = "module" if args.program == "rapid" else "name"
-        extra = generate(
-            compensated_poses(comp, poses.points),
-            sequence=poses.points,
-            cycles=args.cycles,
-            dwell_s=args.dwell_s,
-            motion=args.motion,
-            title=f"Compensated targets of {Path(args.poses).name} ({shown.describe()}).",
-            **{key: name[args.program]},
-        )
+    extra = _program_files(args, compensated_poses(comp, poses.points), poses.points, shown)
     paths = write_compensation(
         args.output,
         comp,
@@ -167,6 +147,32 @@ def run(args: argparse.Namespace) -> int:
     for p in paths:
         say(f"wrote {p}")
     return 0
+
+
+def _program_files(
+    args: argparse.Namespace, targets: Any, sequence: Any, shown: Any
+) -> dict[str, str]:
+    """``--program``: the controller program's files by name (none without the option)."""
+    if not args.program:
+        return {}
+    from robacc.io import programs
+
+    generators: dict[str, Callable[..., dict[str, str]]] = {
+        "krl": programs.krl_program,
+        "rapid": programs.rapid_program,
+        "urscript": programs.urscript_program,
+    }
+    name = {"krl": "compensated", "rapid": "Compensated", "urscript": "compensated"}
+    key = "module" if args.program == "rapid" else "name"
+    return generators[args.program](
+        targets,
+        sequence=sequence,
+        cycles=args.cycles,
+        dwell_s=args.dwell_s,
+        motion=args.motion,
+        title=f"Compensated targets of {Path(args.poses).name} ({shown.describe()}).",
+        **{key: name[args.program]},
+    )
 
 
 def _hybrid(args: argparse.Namespace, predictor: Any) -> Any:
