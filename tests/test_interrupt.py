@@ -98,17 +98,6 @@ class Interrupted:
     stderr: str
 
 
-def _wait_until_numpy_is_loaded(proc: subprocess.Popen[str], deadline: float) -> None:
-    maps = Path(f"/proc/{proc.pid}/maps")
-    while proc.poll() is None and time.monotonic() < deadline:
-        try:
-            if "_multiarray_umath" in maps.read_text():
-                return
-        except OSError:  # no /proc (not Linux): the plain delay below
-            return
-        time.sleep(0.005)
-
-
 def interrupt(
     out: Path,
     old: dict[str, bytes],
@@ -118,7 +107,7 @@ def interrupt(
 ) -> Interrupted:
     """Run ``cmd`` (default ``robacc paper -o out``) over ``old`` files and signal it at ``moment``.
 
-    ``computing``: 0.1 s after numpy is loaded (the command runs); ``mid-write``: as soon as a temporary file appears in
+    ``computing``: 0.5 s after the start; ``mid-write``: as soon as a temporary file appears in
     ``out``; ``between-files``: right after the command reports that it wrote ``paper.json``.
     """
     out.mkdir(parents=True, exist_ok=True)
@@ -145,12 +134,7 @@ def interrupt(
     t.start()
     deadline = time.monotonic() + 60
     if moment == "computing":
-        # numpy is loaded only once the command runs (inside main's handlers): on a loaded machine
-        # 0.5 s after the start can still be the interpreter's start-up, where Python's own SIGINT
-        # exit (-2) applies, not robacc's
-        # (a quiet machine runs the IPA calibrate in about 1.5 s: 0.1 s later it is computing)
-        _wait_until_numpy_is_loaded(proc, deadline)
-        time.sleep(0.1)
+        time.sleep(0.5)
     elif moment == "mid-write":
         while proc.poll() is None and time.monotonic() < deadline:
             if any(n.endswith(".tmp") for n in os.listdir(out)):
