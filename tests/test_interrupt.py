@@ -98,6 +98,16 @@ class Interrupted:
     stderr: str
 
 
+def _as_from_a_shell() -> None:
+    """In the child before exec: SIGINT deliverable and at its default, as a shell starts a command.
+
+    Inside the full test suite the worker process can hand its children SIGINT blocked or ignored
+    (both survive exec); the command then never sees the signal and runs to its end (exit 0).
+    """
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def interrupt(
     out: Path,
     old: dict[str, bytes],
@@ -119,6 +129,7 @@ def interrupt(
         stderr=subprocess.PIPE,
         env=ENV,
         text=True,
+        preexec_fn=_as_from_a_shell,
     )
     lines: list[str] = []
     wrote_json = threading.Event()
