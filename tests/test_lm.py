@@ -183,6 +183,7 @@ def test_estimates_do_not_depend_on_the_blas_thread_count(kuka):
 
 
 def test_single_threaded_limits_and_restores():
+    import scipy.linalg  # noqa: F401  (single_threaded loads it: compare the same libraries)
     from threadpoolctl import threadpool_info
 
     before = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]

@@ -41,9 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -183,22 +181,11 @@ def repeatability_floor(p: ArrayLike, groups: ArrayLike) -> tuple[float, int]:
     return float(np.sqrt(((p - mean[inv]) ** 2).sum() / dof)), dof
 
 
-@lru_cache(maxsize=1)
-def _controller() -> Any:
-    # created after scipy.linalg is loaded: a controller made before that (as
-    # robacc.estimation.lm.single_threaded's may be) does not see scipy's own OpenBLAS, whose
-    # threads then spin on a shared machine and make LAPACK calls several times slower in CPU time
-    import scipy.linalg  # noqa: F401
-    from threadpoolctl import ThreadpoolController
+def _one_thread() -> Any:
+    """numpy's and scipy's BLAS/LAPACK on one thread within the block (the shared limiter)."""
+    from robacc.estimation.lm import single_threaded
 
-    return ThreadpoolController()
-
-
-@contextmanager
-def _one_thread() -> Iterator[None]:
-    """numpy's and scipy's BLAS/LAPACK on one thread within the block."""
-    with _controller().limit(limits=1, user_api="blas"):
-        yield
+    return single_threaded()
 
 
 def _scaled(x: FloatArray, ell: FloatArray) -> FloatArray:
